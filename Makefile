@@ -1,0 +1,72 @@
+# Two commands do all set-up on a fresh machine: `make demo` and `make test`.
+# Every step is guarded by a stamp file, so a second run with nothing changed reinstalls nothing.
+
+PYTHON  ?= python3.11
+VENV    := .venv
+PY      := $(VENV)/bin/python
+STAMPS  := $(VENV)/.stamps
+# Shared libraries the bpy wheel links against (Blender as a module, headless).
+DEB_PKGS := libx11-6 libxrender1 libxfixes3 libxi6 libxkbcommon0 libxext6 libsm6 libgl1
+DEB_BENCH := libusb-1.0-0
+RUST_SRC := $(shell find rust_core/src -name '*.rs') Cargo.toml rust_core/Cargo.toml
+PY_SRC   := $(shell find generator trainer blender_scripts -name '*.py')
+
+export OPENCV_IO_ENABLE_OPENEXR := 1
+
+.PHONY: setup demo test lint test-rust test-py bench bench-deps clean
+
+setup: $(STAMPS)/ext
+
+$(STAMPS)/debian:
+	@missing=""; for p in $(DEB_PKGS); do \
+	  dpkg-query -W -f='$${Status}' $$p 2>/dev/null | grep -q "install ok installed" || missing="$$missing $$p"; \
+	done; \
+	if [ -n "$$missing" ]; then \
+	  echo "installing Debian packages:$$missing"; \
+	  apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq $$missing; \
+	fi
+	@mkdir -p $(STAMPS) && touch $@
+
+$(VENV)/bin/python:
+	$(PYTHON) -m venv $(VENV)
+
+$(STAMPS)/deps: requirements.lock $(STAMPS)/debian | $(VENV)/bin/python
+	$(PY) -m pip install --quiet --upgrade pip==25.3
+	$(PY) -m pip install --quiet -r requirements.lock
+	@mkdir -p $(STAMPS) && touch $@
+
+# The Rust extension in release mode, and the Python packages in editable mode.
+$(STAMPS)/ext: $(STAMPS)/deps $(RUST_SRC) pyproject.toml
+	VIRTUAL_ENV=$(abspath $(VENV)) $(VENV)/bin/maturin develop --release --quiet
+	@touch $@
+
+lint: $(STAMPS)/ext
+	$(VENV)/bin/ruff check generator trainer blender_scripts tests bench
+	cargo fmt --all -- --check
+	cargo clippy --all-targets -- -D warnings
+	cargo clippy --features python -- -D warnings
+
+test-rust:
+	cargo test -p rust_core
+
+test-py: $(STAMPS)/ext
+	$(PY) -m pytest -q
+
+test: lint test-rust test-py
+
+demo: $(STAMPS)/ext
+	$(VENV)/bin/binsight cad bracket --out out/demo
+	$(VENV)/bin/binsight check out/demo
+
+bench-deps: $(STAMPS)/ext
+	@for p in $(DEB_BENCH); do \
+	  dpkg-query -W -f='$${Status}' $$p 2>/dev/null | grep -q "install ok installed" || \
+	  (apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq $$p); \
+	done
+	$(PY) -m pip install --quiet "open3d==0.20.0" "small-gicp==1.0.1"
+
+bench: bench-deps
+	@for b in bench/bench_*.py; do echo "== $$b"; $(PY) $$b || exit 1; done
+
+clean:
+	rm -rf $(VENV) target out

@@ -1,0 +1,165 @@
+"""`binsight cad`: a CAD file (or an embedded part) in, a BOP models/ folder out.
+
+Everything is computed before anything is written; each file is written atomically.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import io
+import json
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import trimesh
+
+from generator import atomic
+from generator.config import CadConfig
+from generator.errors import BinsightError
+from generator.mesh_figures import Figures, figures, keypoints
+from generator.mesh_load import check_mesh, load_mesh
+from generator.mesh_repair import RepairReport, repair_mesh
+from generator.parts import PARTS, build_part
+from generator.symmetry import Symmetries, detect_symmetries, load_declared
+from generator.units import UnitDecision, decide_units
+
+
+@dataclass
+class IntakeResult:
+    obj_id: int
+    source: str
+    mesh: trimesh.Trimesh  # model frame, mm
+    units: UnitDecision
+    offset_mm: tuple[float, float, float]  # model = scaled file coordinates - offset
+    repair: RepairReport
+    figures: Figures
+    keypoints: np.ndarray  # (n + 1, 3) mm, last = centre
+    symmetries: Symmetries
+
+
+def model_name(obj_id: int) -> str:
+    return f"obj_{obj_id:06d}"
+
+
+def intake(part: str, cfg: CadConfig, obj_id: int = 1, log=print) -> IntakeResult:
+    path = Path(part)
+    if not path.exists() and part in PARTS:
+        mesh = build_part(part)
+        source = f"embedded:{part}"
+        check_mesh(mesh, source, cfg.max_faces)
+        extent = float(np.ptp(mesh.vertices, axis=0).max())
+        decision = decide_units(extent, "mm", cfg.plausible_size_mm, source)
+    else:
+        mesh = load_mesh(path, cfg.max_faces)
+        source = str(path)
+        extent = float(np.ptp(mesh.vertices, axis=0).max())
+        decision = decide_units(extent, cfg.units, cfg.plausible_size_mm, path)
+    log(f"units: {decision.reason}")
+    mesh = mesh.copy()
+    mesh.apply_scale(decision.scale_to_mm)
+    mesh, rep = repair_mesh(mesh)
+    check_mesh(mesh, source, cfg.max_faces)  # repairs may have removed everything
+    log(
+        f"repair: merged {rep.vertices_merged} vertices, removed {rep.degenerate_faces_removed} degenerate "
+        f"and {rep.duplicate_faces_removed} duplicate faces"
+        + (", fixed winding" if rep.winding_fixed else "")
+    )
+    for w in rep.warnings:
+        log(f"warning: {w}")
+    lo, hi = mesh.bounds
+    centre = (lo + hi) / 2.0
+    mesh.apply_translation(-centre)
+    figs = figures(mesh)
+    kp = keypoints(mesh, cfg.n_keypoints, cfg.surface_samples, cfg.seed)
+    if cfg.symmetry == "auto":
+        sym = detect_symmetries(
+            mesh, figs.diameter, cfg.symmetry_tolerance, cfg.max_symmetry_order, cfg.surface_samples, cfg.seed
+        )
+    elif cfg.symmetry == "none":
+        sym = Symmetries()
+    else:
+        sym = load_declared(cfg.symmetry)
+    log(f"symmetry: {sym.summary}")
+    log(
+        f"diameter {figs.diameter:.3f} mm, size "
+        + " x ".join(f"{s:.2f}" for s in figs.bbox_size)
+        + f" mm, area {figs.area:.1f} mm^2"
+        + (f", volume {figs.volume:.1f} mm^3" if figs.volume is not None else ", volume n/a (not watertight)")
+    )
+    return IntakeResult(
+        obj_id=obj_id,
+        source=source,
+        mesh=mesh,
+        units=decision,
+        offset_mm=tuple(float(x) for x in centre),
+        repair=rep,
+        figures=figs,
+        keypoints=kp,
+        symmetries=sym,
+    )
+
+
+def models_info_entry(res: IntakeResult) -> dict[str, Any]:
+    f = res.figures
+    entry: dict[str, Any] = {"diameter": f.diameter}
+    for i, ax in enumerate("xyz"):
+        entry[f"min_{ax}"] = f.bbox_min[i]
+    for i, ax in enumerate("xyz"):
+        entry[f"size_{ax}"] = f.bbox_size[i]
+    entry.update(res.symmetries.to_bop())
+    return entry
+
+
+def ply_bytes(mesh: trimesh.Trimesh) -> bytes:
+    buf = io.BytesIO()
+    mesh.export(buf, file_type="ply", encoding="binary", vertex_normal=True)
+    return buf.getvalue()
+
+
+def write_models(res: IntakeResult, out_dir: str | Path, cfg: CadConfig) -> Path:
+    out = Path(out_dir)
+    models = out / "models"
+    try:
+        models.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise BinsightError(f"cannot create output folder: {e}", file=models) from None
+    name = model_name(res.obj_id)
+    info_path = models / "models_info.json"
+    info: dict[str, Any] = {}
+    if info_path.exists():
+        try:
+            info = json.loads(info_path.read_text())
+        except json.JSONDecodeError as e:
+            raise BinsightError(f"existing file is not valid JSON: {e}", file=info_path) from None
+    info[str(res.obj_id)] = models_info_entry(res)
+    info = {k: info[k] for k in sorted(info, key=int)}
+    src_hash = None
+    if not res.source.startswith("embedded:"):
+        src_hash = hashlib.sha256(Path(res.source).read_bytes()).hexdigest()
+    report = {
+        "obj_id": res.obj_id,
+        "source": res.source,
+        "source_sha256": src_hash,
+        "units": asdict(res.units),
+        "offset_mm": list(res.offset_mm),
+        "offset_note": "model-frame point = file point * scale_to_mm - offset_mm",
+        "repair": asdict(res.repair),
+        "figures": asdict(res.figures),
+        "symmetry": res.symmetries.summary,
+        "config": cfg.model_dump(mode="json"),
+    }
+    keypoints = {
+        "obj_id": res.obj_id,
+        "units": "mm",
+        "frame": "BOP model frame (bounding-box centre at the origin)",
+        "keypoints": res.keypoints.tolist(),
+        "center_index": len(res.keypoints) - 1,
+        "method": f"farthest point sampling of {cfg.surface_samples} surface samples (seed {cfg.seed}) + centre",
+    }
+    atomic.write_bytes(models / f"{name}.ply", ply_bytes(res.mesh))
+    atomic.write_json(models / f"{name}_keypoints.json", keypoints)
+    atomic.write_json(models / f"{name}_intake.json", report)
+    atomic.write_json(info_path, info)
+    return models

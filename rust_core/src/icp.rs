@@ -1,0 +1,600 @@
+//! Point-to-plane ICP of a scene cloud against a dense model sampling with normals.
+//!
+//! The model's kd-tree is built once in [`ModelIndex`] and reused by every call (and every
+//! hypothesis). Scene points are moved into the model frame each iteration, so the tree never
+//! changes. A Tukey biweight on the point-to-plane residual and a correspondence distance that
+//! shrinks as the alignment improves make the estimate robust to residual outliers.
+
+use crate::error::{CoreError, Result};
+use crate::geom::{check_finite, check_pose, exp_so3, Pose};
+use kiddo::{ImmutableKdTree, SquaredEuclidean};
+use nalgebra::{Matrix6, Vector3, Vector6};
+use rayon::prelude::*;
+
+/// Model points with unit normals and their kd-tree.
+pub struct ModelIndex {
+    points: Vec<Vector3<f64>>,
+    normals: Vec<Vector3<f64>>,
+    tree: ImmutableKdTree<f64, 3>,
+    /// Diagonal of the axis-aligned bounding box: a cheap upper bound on the diameter.
+    bbox_diagonal: f64,
+}
+
+impl std::fmt::Debug for ModelIndex {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("ModelIndex")
+            .field("points", &self.points.len())
+            .field("bbox_diagonal", &self.bbox_diagonal)
+            .finish()
+    }
+}
+
+impl ModelIndex {
+    /// Normals are normalised here; zero or non-finite normals are an error.
+    pub fn new(points: Vec<Vector3<f64>>, normals: Vec<Vector3<f64>>) -> Result<Self> {
+        if points.is_empty() {
+            return Err(CoreError::input("points", "model has no points"));
+        }
+        if normals.len() != points.len() {
+            return Err(CoreError::input("normals", "one normal per model point required"));
+        }
+        if points.len() > u32::MAX as usize {
+            return Err(CoreError::input("points", "too many points"));
+        }
+        check_finite(&points, "points")?;
+        check_finite(&normals, "normals")?;
+        let mut unit = Vec::with_capacity(normals.len());
+        for (i, n) in normals.iter().enumerate() {
+            let l = n.norm();
+            if l < 1e-12 {
+                return Err(CoreError::input("normals", format!("normal {i} is zero")));
+            }
+            unit.push(n / l);
+        }
+        let arr: Vec<[f64; 3]> = points.iter().map(|p| [p.x, p.y, p.z]).collect();
+        let tree = ImmutableKdTree::new_from_slice(&arr)
+            .map_err(|e| CoreError::input("points", format!("kd-tree: {e}")))?;
+        let mut lo = points[0];
+        let mut hi = points[0];
+        for p in &points {
+            lo = lo.inf(p);
+            hi = hi.sup(p);
+        }
+        Ok(ModelIndex {
+            points,
+            normals: unit,
+            tree,
+            bbox_diagonal: (hi - lo).norm(),
+        })
+    }
+
+    pub fn len(&self) -> usize {
+        self.points.len()
+    }
+    pub fn is_empty(&self) -> bool {
+        self.points.is_empty()
+    }
+    pub fn points(&self) -> &[Vector3<f64>] {
+        &self.points
+    }
+    pub fn bbox_diagonal(&self) -> f64 {
+        self.bbox_diagonal
+    }
+
+    /// Index and squared distance of the nearest model point (model frame).
+    #[inline]
+    pub fn nearest(&self, q: &Vector3<f64>) -> (usize, f64) {
+        let r = self
+            .tree
+            .query(&[q.x, q.y, q.z])
+            .nearest_one::<SquaredEuclidean<f64>>()
+            .execute();
+        (r.item as usize, r.distance)
+    }
+}
+
+/// Robust kernel on the point-to-plane residual r with scale c.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Kernel {
+    /// Plain least squares.
+    L2,
+    /// w = 1 for |r| ≤ c, c/|r| beyond.
+    Huber,
+    /// w = (1 − (r/c)²)² for |r| < c, 0 beyond: outliers get exactly no weight.
+    Tukey,
+}
+
+impl std::str::FromStr for Kernel {
+    type Err = CoreError;
+    fn from_str(s: &str) -> Result<Self> {
+        match s.to_ascii_lowercase().as_str() {
+            "l2" | "none" => Ok(Kernel::L2),
+            "huber" => Ok(Kernel::Huber),
+            "tukey" => Ok(Kernel::Tukey),
+            _ => Err(CoreError::input("kernel", format!("unknown kernel '{s}'"))),
+        }
+    }
+}
+
+impl Kernel {
+    #[inline]
+    fn weight(self, r: f64, c: f64) -> f64 {
+        match self {
+            Kernel::L2 => 1.0,
+            Kernel::Huber => {
+                let a = r.abs();
+                if a <= c {
+                    1.0
+                } else {
+                    c / a
+                }
+            }
+            Kernel::Tukey => {
+                let u = r / c;
+                if u.abs() >= 1.0 {
+                    0.0
+                } else {
+                    let v = 1.0 - u * u;
+                    v * v
+                }
+            }
+        }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct IcpParams {
+    pub max_iterations: usize,
+    /// Initial correspondence distance (mm); must cover the initial misalignment.
+    pub max_corr_dist: f64,
+    /// Smallest correspondence distance (mm) the schedule shrinks to.
+    pub min_corr_dist: f64,
+    /// Per-iteration factor bounding how fast the correspondence distance shrinks; the distance
+    /// also never falls below 3× the RMS point-to-plane residual of the current matches, so a large
+    /// misalignment is not cut off before it has been corrected.
+    pub shrink: f64,
+    pub kernel: Kernel,
+    /// Kernel scale as a fraction of the current correspondence distance.
+    pub kernel_scale: f64,
+    /// Converged when the update is below these (rad, mm) once the distance has settled.
+    pub eps_rotation: f64,
+    pub eps_translation: f64,
+    /// Final statistics count a scene point as inlier within this distance (mm) of the model.
+    pub inlier_dist: f64,
+    /// `success` requires at least this inlier fraction.
+    pub min_inlier_fraction: f64,
+    /// At most this many scene points are used (deterministic stride subsampling); 0 = all.
+    pub max_points: usize,
+}
+
+impl Default for IcpParams {
+    fn default() -> Self {
+        IcpParams {
+            max_iterations: 30,
+            max_corr_dist: 20.0,
+            min_corr_dist: 1.0,
+            shrink: 0.7,
+            kernel: Kernel::Tukey,
+            kernel_scale: 1.0,
+            eps_rotation: 1e-6,
+            eps_translation: 1e-4,
+            inlier_dist: 2.0,
+            min_inlier_fraction: 0.8,
+            max_points: 0,
+        }
+    }
+}
+
+impl IcpParams {
+    pub fn validate(&self) -> Result<()> {
+        let pos = |v: f64, f: &str| {
+            if v > 0.0 && v.is_finite() {
+                Ok(())
+            } else {
+                Err(CoreError::input(f, "must be a finite number > 0"))
+            }
+        };
+        pos(self.max_corr_dist, "max_corr_dist")?;
+        pos(self.min_corr_dist, "min_corr_dist")?;
+        pos(self.kernel_scale, "kernel_scale")?;
+        pos(self.inlier_dist, "inlier_dist")?;
+        if !(self.shrink > 0.0 && self.shrink <= 1.0) {
+            return Err(CoreError::input("shrink", "must be in (0, 1]"));
+        }
+        if !(self.eps_rotation >= 0.0 && self.eps_translation >= 0.0) {
+            return Err(CoreError::input("eps", "must be >= 0"));
+        }
+        if !(0.0..=1.0).contains(&self.min_inlier_fraction) {
+            return Err(CoreError::input("min_inlier_fraction", "must be in [0, 1]"));
+        }
+        if self.min_corr_dist > self.max_corr_dist {
+            return Err(CoreError::input("min_corr_dist", "must be <= max_corr_dist"));
+        }
+        Ok(())
+    }
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct IcpResult {
+    /// Refined model-to-world pose.
+    pub pose: Pose,
+    /// RMS point-to-plane residual (mm) of the inliers.
+    pub rmse: f64,
+    /// Fraction of the used scene points within `inlier_dist` of the model.
+    pub inlier_fraction: f64,
+    pub iterations: usize,
+    /// The update fell below the epsilons after the correspondence distance had settled.
+    pub converged: bool,
+    /// `converged` and enough inliers: the only flag to trust the pose by.
+    pub success: bool,
+}
+
+/// Sums of one chunk of correspondences: upper triangle of JᵀWJ, JᵀWr, and statistics.
+#[derive(Clone, Copy, Default)]
+struct Acc {
+    h: [f64; 21],
+    g: [f64; 6],
+    n: usize,
+    d2: f64,
+}
+
+impl Acc {
+    fn merge(&mut self, o: &Acc) {
+        for i in 0..21 {
+            self.h[i] += o.h[i];
+        }
+        for i in 0..6 {
+            self.g[i] += o.g[i];
+        }
+        self.n += o.n;
+        self.d2 += o.d2;
+    }
+}
+
+/// Chunk size for the parallel accumulation. Fixed chunks, summed in order, keep the result
+/// bit-identical whatever the thread count.
+const CHUNK: usize = 512;
+
+fn subsample(scene: &[Vector3<f64>], max_points: usize) -> Vec<Vector3<f64>> {
+    if max_points == 0 || scene.len() <= max_points {
+        return scene.to_vec();
+    }
+    let step = scene.len() as f64 / max_points as f64;
+    (0..max_points)
+        .map(|i| scene[((i as f64 * step) as usize).min(scene.len() - 1)])
+        .collect()
+}
+
+/// Aligns `model` to the world-frame `scene` starting from the model-to-world pose `init`.
+pub fn icp(model: &ModelIndex, scene: &[Vector3<f64>], init: &Pose, p: &IcpParams) -> Result<IcpResult> {
+    p.validate()?;
+    check_pose(init, "init")?;
+    if scene.is_empty() {
+        return Err(CoreError::input("scene", "scene cloud is empty"));
+    }
+    check_finite(scene, "scene")?;
+    let pts = subsample(scene, p.max_points);
+    // a: world → model; updated on the left: a ← δ ∘ a.
+    let mut a = init.inverse();
+    let mut dmax = p.max_corr_dist;
+    let mut converged = false;
+    let mut iterations = 0;
+    while iterations < p.max_iterations {
+        iterations += 1;
+        let c = p.kernel_scale * dmax;
+        let d2max = dmax * dmax;
+        let parts: Vec<Acc> = pts
+            .par_chunks(CHUNK)
+            .map(|chunk| {
+                let mut acc = Acc::default();
+                for s in chunk {
+                    let q = a.apply(s);
+                    let (j, d2) = model.nearest(&q);
+                    if d2 > d2max {
+                        continue;
+                    }
+                    let n = model.normals[j];
+                    let r = n.dot(&(q - model.points[j]));
+                    let w = p.kernel.weight(r, c);
+                    acc.n += 1;
+                    acc.d2 += r * r;
+                    if w == 0.0 {
+                        continue;
+                    }
+                    let qxn = q.cross(&n);
+                    let jv = [qxn.x, qxn.y, qxn.z, n.x, n.y, n.z];
+                    let mut k = 0;
+                    for r0 in 0..6 {
+                        for c0 in r0..6 {
+                            acc.h[k] += w * jv[r0] * jv[c0];
+                            k += 1;
+                        }
+                        acc.g[r0] += w * jv[r0] * r;
+                    }
+                }
+                acc
+            })
+            .collect();
+        let mut acc = Acc::default();
+        for part in &parts {
+            acc.merge(part);
+        }
+        if acc.n < 6 {
+            break;
+        }
+        let mut h = Matrix6::zeros();
+        let mut k = 0;
+        for r0 in 0..6 {
+            for c0 in r0..6 {
+                h[(r0, c0)] = acc.h[k];
+                h[(c0, r0)] = acc.h[k];
+                k += 1;
+            }
+        }
+        // Tiny damping so that degenerate geometry (a plane) gives a minimum-norm step, not NaN.
+        let damp = 1e-9 * (h.trace() / 6.0).max(1e-12);
+        for i in 0..6 {
+            h[(i, i)] += damp;
+        }
+        let g = Vector6::from_row_slice(&acc.g);
+        let x = match h.cholesky() {
+            Some(ch) => -ch.solve(&g),
+            None => break,
+        };
+        if !x.iter().all(|v| v.is_finite()) {
+            break;
+        }
+        let w = Vector3::new(x[0], x[1], x[2]);
+        let v = Vector3::new(x[3], x[4], x[5]);
+        let delta = Pose::new(exp_so3(&w), v);
+        a = delta.compose(&a);
+        let rms = (acc.d2 / acc.n as f64).sqrt();
+        let next = (dmax * p.shrink).max(3.0 * rms).min(dmax).max(p.min_corr_dist);
+        let settled = next >= dmax * 0.999;
+        dmax = next;
+        if settled && w.norm() < p.eps_rotation && v.norm() < p.eps_translation {
+            converged = true;
+            break;
+        }
+    }
+    // Final statistics at the fixed inlier distance, so that a wrong basin cannot hide behind a
+    // correspondence distance that stayed large.
+    let il2 = p.inlier_dist * p.inlier_dist;
+    let (n_in, r2): (usize, f64) = pts
+        .par_chunks(CHUNK)
+        .map(|chunk| {
+            let mut n = 0usize;
+            let mut r2 = 0.0;
+            for s in chunk {
+                let q = a.apply(s);
+                let (j, d2) = model.nearest(&q);
+                if d2 <= il2 {
+                    let r = model.normals[j].dot(&(q - model.points[j]));
+                    n += 1;
+                    r2 += r * r;
+                }
+            }
+            (n, r2)
+        })
+        .collect::<Vec<_>>()
+        .into_iter()
+        .fold((0, 0.0), |x, y| (x.0 + y.0, x.1 + y.1));
+    let inlier_fraction = n_in as f64 / pts.len() as f64;
+    let rmse = if n_in > 0 { (r2 / n_in as f64).sqrt() } else { f64::INFINITY };
+    let pose = a.inverse();
+    let success = converged && inlier_fraction >= p.min_inlier_fraction && pose.is_finite();
+    Ok(IcpResult {
+        pose,
+        rmse,
+        inlier_fraction,
+        iterations,
+        converged,
+        success,
+    })
+}
+
+#[cfg(test)]
+pub(crate) mod tests {
+    use super::*;
+    use crate::geom::{axis_angle, Rng};
+    use crate::metrics::add;
+
+    /// An asymmetric "bracket": three boxes, surfaces sampled on a jittered grid, with exact
+    /// normals. Points of one box inside another are dropped so only the outer surface remains.
+    pub(crate) fn bracket(rng: &mut Rng, spacing: f64) -> (Vec<Vector3<f64>>, Vec<Vector3<f64>>) {
+        let boxes = [
+            ([-40.0, -20.0, -10.0], [40.0, 20.0, 10.0]),
+            ([20.0, -20.0, 10.0], [40.0, 0.0, 50.0]),
+            ([-40.0, 20.0, -10.0], [-10.0, 35.0, 0.0]),
+        ];
+        let inside = |p: &Vector3<f64>, skip: usize| {
+            boxes.iter().enumerate().any(|(i, (lo, hi))| {
+                i != skip && (0..3).all(|k| p[k] > lo[k] + 1e-9 && p[k] < hi[k] - 1e-9)
+            })
+        };
+        let (mut pts, mut nrm) = (Vec::new(), Vec::new());
+        for (bi, (lo, hi)) in boxes.iter().enumerate() {
+            for axis in 0..3 {
+                let (a1, a2) = ((axis + 1) % 3, (axis + 2) % 3);
+                for side in [0, 1] {
+                    let n1 = ((hi[a1] - lo[a1]) / spacing).ceil() as usize;
+                    let n2 = ((hi[a2] - lo[a2]) / spacing).ceil() as usize;
+                    for i in 0..n1 {
+                        for j in 0..n2 {
+                            let mut p = Vector3::zeros();
+                            p[axis] = if side == 0 { lo[axis] } else { hi[axis] };
+                            p[a1] = lo[a1] + (i as f64 + rng.uniform()) * (hi[a1] - lo[a1]) / n1 as f64;
+                            p[a2] = lo[a2] + (j as f64 + rng.uniform()) * (hi[a2] - lo[a2]) / n2 as f64;
+                            // Faces shared with another box (touching) are interior.
+                            let mut probe = p;
+                            probe[axis] += if side == 0 { -0.01 } else { 0.01 };
+                            if inside(&p, bi) || inside(&probe, bi) {
+                                continue;
+                            }
+                            let mut n = Vector3::zeros();
+                            n[axis] = if side == 0 { -1.0 } else { 1.0 };
+                            pts.push(p);
+                            nrm.push(n);
+                        }
+                    }
+                }
+            }
+        }
+        (pts, nrm)
+    }
+
+    /// A partial scene: a fresh sampling of the surface, posed, keeping points whose normal faces
+    /// a camera looking down −z (as a depth sensor above a bin would see them).
+    pub(crate) fn scene_of(rng: &mut Rng, gt: &Pose, spacing: f64) -> Vec<Vector3<f64>> {
+        let (p, n) = bracket(rng, spacing);
+        p.iter()
+            .zip(&n)
+            .filter(|(_, n)| (gt.r * *n).z < -0.1)
+            .map(|(p, _)| gt.apply(p))
+            .collect()
+    }
+
+    fn perturb(rng: &mut Rng, gt: &Pose, deg: f64, mm: f64) -> Pose {
+        let axis = Vector3::new(rng.normal(), rng.normal(), rng.normal());
+        let dir = Vector3::new(rng.normal(), rng.normal(), rng.normal()).normalize();
+        let centre = gt.t;
+        let r = axis_angle(&axis, deg.to_radians());
+        // Rotate about the object's origin, then shift.
+        Pose::new(r * gt.r, r * (gt.t - centre) + centre + dir * mm)
+    }
+
+    fn model(rng: &mut Rng) -> ModelIndex {
+        let (p, n) = bracket(rng, 1.5);
+        ModelIndex::new(p, n).unwrap()
+    }
+
+    /// A pose under which the camera (at the origin, looking along +z) sees one face of every
+    /// axis: otherwise a partial view leaves a translation unobservable for point-to-plane ICP
+    /// (and for any depth-only method), which is a property of the data, not of the solver.
+    pub(crate) fn gt_pose(rng: &mut Rng) -> Pose {
+        let mut sign = || if rng.uniform() < 0.5 { -1.0 } else { 1.0 };
+        let (sx, sy, sz) = (sign(), sign(), sign());
+        let d = Vector3::new(
+            sx * (0.5 + 0.5 * rng.uniform()),
+            sy * (0.5 + 0.5 * rng.uniform()),
+            sz * (0.5 + 0.5 * rng.uniform()),
+        )
+        .normalize();
+        let r0 = nalgebra::Rotation3::rotation_between(&d, &-Vector3::z())
+            .map(|r| *r.matrix())
+            .unwrap_or_else(nalgebra::Matrix3::identity);
+        let spin = axis_angle(&Vector3::z(), rng.uniform() * std::f64::consts::TAU);
+        Pose::new(spin * r0, Vector3::new(10.0, -5.0, 600.0))
+    }
+
+    #[test]
+    fn converges_from_10_degrees_and_a_tenth_diameter_to_under_005_mm() {
+        let mut rng = Rng::new(100);
+        let m = model(&mut rng);
+        let d = 100.0; // the bracket's diameter is ≈ 102 mm
+        let params = IcpParams {
+            max_corr_dist: 0.25 * d,
+            max_iterations: 60,
+            ..IcpParams::default()
+        };
+        for trial in 0..8 {
+            let gt = gt_pose(&mut rng);
+            let scene = scene_of(&mut rng, &gt, 2.0);
+            let init = perturb(&mut rng, &gt, 10.0, 0.1 * d);
+            assert!(add(&init, &gt, m.points()).unwrap() > 5.0);
+            let res = icp(&m, &scene, &init, &params).unwrap();
+            let err = add(&res.pose, &gt, m.points()).unwrap();
+            assert!(res.success && res.converged, "trial {trial}: {res:?}");
+            assert!(err < 0.05, "trial {trial}: ADD {err}");
+            assert!(res.inlier_fraction > 0.95 && res.rmse < 0.1, "trial {trial}: {res:?}");
+        }
+    }
+
+    #[test]
+    fn reports_failure_rather_than_a_wrong_pose_beyond_the_basin() {
+        let mut rng = Rng::new(200);
+        let m = model(&mut rng);
+        let params = IcpParams {
+            max_corr_dist: 25.0,
+            max_iterations: 60,
+            ..IcpParams::default()
+        };
+        let mut failures = 0;
+        let mut wrong_successes = Vec::new();
+        let trials = 16;
+        for trial in 0..trials {
+            let gt = gt_pose(&mut rng);
+            let scene = scene_of(&mut rng, &gt, 2.0);
+            let init = perturb(&mut rng, &gt, 120.0, 30.0);
+            let res = icp(&m, &scene, &init, &params).unwrap();
+            let err = add(&res.pose, &gt, m.points()).unwrap();
+            if !res.success {
+                failures += 1;
+            } else if err > 0.05 {
+                // A reported success must be a correct pose, never garbage.
+                wrong_successes.push((trial, err, res));
+            }
+        }
+        assert!(wrong_successes.is_empty(), "{wrong_successes:?}");
+        assert!(failures >= trials / 2, "only {failures} of {trials} far starts failed");
+    }
+
+    #[test]
+    fn outliers_and_noise_are_tolerated_by_the_kernel() {
+        let mut rng = Rng::new(300);
+        let m = model(&mut rng);
+        let gt = gt_pose(&mut rng);
+        let mut scene: Vec<_> = scene_of(&mut rng, &gt, 2.0)
+            .into_iter()
+            .map(|p| p + Vector3::new(rng.normal(), rng.normal(), rng.normal()) * 0.1)
+            .collect();
+        let n = scene.len();
+        for _ in 0..n / 10 {
+            scene.push(gt.t + Vector3::new(rng.normal(), rng.normal(), rng.normal()) * 40.0);
+        }
+        let init = perturb(&mut rng, &gt, 5.0, 5.0);
+        let res = icp(&m, &scene, &init, &IcpParams::default()).unwrap();
+        let err = add(&res.pose, &gt, m.points()).unwrap();
+        assert!(res.success, "{res:?}");
+        assert!(err < 0.2, "ADD {err}");
+    }
+
+    #[test]
+    fn results_are_identical_across_runs() {
+        let mut rng = Rng::new(400);
+        let m = model(&mut rng);
+        let gt = gt_pose(&mut rng);
+        let scene = scene_of(&mut rng, &gt, 2.0);
+        let init = perturb(&mut rng, &gt, 8.0, 5.0);
+        let a = icp(&m, &scene, &init, &IcpParams::default()).unwrap();
+        let b = icp(&m, &scene, &init, &IcpParams::default()).unwrap();
+        assert_eq!(a, b);
+    }
+
+    #[test]
+    fn bad_inputs_are_errors_not_panics() {
+        let mut rng = Rng::new(500);
+        let m = model(&mut rng);
+        let id = Pose::identity();
+        assert!(icp(&m, &[], &id, &IcpParams::default()).is_err());
+        assert!(icp(&m, &[Vector3::new(f64::NAN, 0.0, 0.0)], &id, &IcpParams::default()).is_err());
+        let bad = IcpParams {
+            min_corr_dist: -1.0,
+            ..IcpParams::default()
+        };
+        assert!(icp(&m, &[Vector3::zeros()], &id, &bad).is_err());
+        let mut not_rot = id;
+        not_rot.r[(0, 0)] = 3.0;
+        assert!(icp(&m, &[Vector3::zeros()], &not_rot, &IcpParams::default()).is_err());
+        assert!(ModelIndex::new(vec![], vec![]).is_err());
+        assert!(ModelIndex::new(vec![Vector3::zeros()], vec![Vector3::zeros()]).is_err());
+        assert!(ModelIndex::new(vec![Vector3::zeros()], vec![]).is_err());
+        // A scene far away from the model: no correspondences, no pose, no panic.
+        let far = vec![Vector3::new(1e5, 0.0, 0.0); 10];
+        let r = icp(&m, &far, &id, &IcpParams::default()).unwrap();
+        assert!(!r.success && r.inlier_fraction == 0.0);
+        // Too few points to constrain 6 DOF.
+        let tiny = icp(&m, &m.points()[..3], &id, &IcpParams::default()).unwrap();
+        assert!(!tiny.converged);
+    }
+}

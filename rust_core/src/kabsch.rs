@@ -1,0 +1,158 @@
+//! Weighted Kabsch (Umeyama without scale): the rigid transform minimising Σ wᵢ‖R·srcᵢ + t − dstᵢ‖².
+
+use crate::error::{CoreError, Result};
+use crate::geom::Pose;
+use nalgebra::{Matrix3, Vector3};
+
+/// Relative size of the second singular value of the cross-covariance below which the point
+/// sets are treated as collinear: the rotation about that line would be arbitrary.
+const DEGENERATE: f64 = 1e-10;
+
+/// Rigid transform mapping `src` onto `dst` (least squares, optional non-negative weights).
+///
+/// Errors on fewer than 3 pairs, length mismatch, non-finite values, zero total weight, or
+/// collinear/coincident point sets.
+pub fn kabsch(src: &[Vector3<f64>], dst: &[Vector3<f64>], weights: Option<&[f64]>) -> Result<Pose> {
+    if src.len() != dst.len() {
+        return Err(CoreError::input(
+            "dst",
+            format!("{} source points but {} destination points", src.len(), dst.len()),
+        ));
+    }
+    if src.len() < 3 {
+        return Err(CoreError::input("src", "need at least 3 point pairs"));
+    }
+    if let Some(w) = weights {
+        if w.len() != src.len() {
+            return Err(CoreError::input("weights", "one weight per point pair required"));
+        }
+        if w.iter().any(|v| !v.is_finite() || *v < 0.0) {
+            return Err(CoreError::input("weights", "weights must be finite and >= 0"));
+        }
+    }
+    let w_at = |i: usize| weights.map_or(1.0, |w| w[i]);
+    let mut wsum = 0.0;
+    let mut cs = Vector3::zeros();
+    let mut cd = Vector3::zeros();
+    for i in 0..src.len() {
+        let w = w_at(i);
+        wsum += w;
+        cs += src[i] * w;
+        cd += dst[i] * w;
+    }
+    if !(wsum > 0.0) {
+        return Err(CoreError::input("weights", "total weight is zero"));
+    }
+    if !(cs.iter().chain(cd.iter()).all(|v| v.is_finite())) {
+        return Err(CoreError::input("src", "non-finite coordinates"));
+    }
+    cs /= wsum;
+    cd /= wsum;
+    let mut h = Matrix3::zeros();
+    for i in 0..src.len() {
+        h += (src[i] - cs) * (dst[i] - cd).transpose() * w_at(i);
+    }
+    let svd = h.svd(true, true);
+    let (u, vt) = match (svd.u, svd.v_t) {
+        (Some(u), Some(vt)) => (u, vt),
+        _ => return Err(CoreError::input("src", "SVD failed")),
+    };
+    let mut sv = svd.singular_values;
+    sv.as_mut_slice().sort_by(|a, b| b.total_cmp(a));
+    if !(sv[0] > 0.0) || sv[1] < DEGENERATE * sv[0] {
+        return Err(CoreError::input("src", "points are collinear or coincident"));
+    }
+    // Reflection guard: flip the axis of the smallest singular value if det < 0.
+    let v = vt.transpose();
+    let mut d = Matrix3::identity();
+    if (v * u.transpose()).determinant() < 0.0 {
+        // nalgebra does not sort singular values; find the smallest one's column.
+        let (imin, _) = svd
+            .singular_values
+            .iter()
+            .enumerate()
+            .fold((0, f64::INFINITY), |acc, (i, &s)| if s < acc.1 { (i, s) } else { acc });
+        d[(imin, imin)] = -1.0;
+    }
+    let r = v * d * u.transpose();
+    Ok(Pose::new(r, cd - r * cs))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geom::Rng;
+
+    fn random_cloud(rng: &mut Rng, n: usize, scale: f64) -> Vec<Vector3<f64>> {
+        (0..n)
+            .map(|_| Vector3::new(rng.normal(), rng.normal(), rng.normal()) * scale)
+            .collect()
+    }
+
+    #[test]
+    fn recovers_random_rigid_transforms_to_1e9() {
+        let mut rng = Rng::new(42);
+        for trial in 0..200 {
+            let n = 3 + trial % 20;
+            let src = random_cloud(&mut rng, n, 50.0);
+            let truth = Pose::new(
+                rng.rotation(),
+                Vector3::new(rng.normal(), rng.normal(), rng.normal()) * 300.0,
+            );
+            let dst: Vec<_> = src.iter().map(|p| truth.apply(p)).collect();
+            let est = kabsch(&src, &dst, None).unwrap();
+            assert!((est.r - truth.r).abs().max() < 1e-9, "trial {trial}");
+            assert!((est.t - truth.t).abs().max() < 1e-9, "trial {trial}");
+            assert!((est.r.determinant() - 1.0).abs() < 1e-9);
+        }
+    }
+
+    #[test]
+    fn weights_ignore_zero_weighted_outliers() {
+        let mut rng = Rng::new(5);
+        let src = random_cloud(&mut rng, 10, 30.0);
+        let truth = Pose::new(rng.rotation(), Vector3::new(1.0, 2.0, 3.0));
+        let mut dst: Vec<_> = src.iter().map(|p| truth.apply(p)).collect();
+        dst[0] += Vector3::new(100.0, 0.0, 0.0);
+        let mut w = vec![1.0; 10];
+        w[0] = 0.0;
+        let est = kabsch(&src, &dst, Some(&w)).unwrap();
+        assert!((est.r - truth.r).abs().max() < 1e-9);
+    }
+
+    #[test]
+    fn planar_point_sets_still_give_a_proper_rotation() {
+        // Three points are coplanar; the reflection guard must keep det = +1.
+        let src = vec![
+            Vector3::new(0.0, 0.0, 0.0),
+            Vector3::new(10.0, 0.0, 0.0),
+            Vector3::new(0.0, 20.0, 0.0),
+        ];
+        let truth = Pose::new(
+            crate::geom::axis_angle(&Vector3::new(1.0, 1.0, 0.0), 2.5),
+            Vector3::new(5.0, 5.0, 5.0),
+        );
+        let dst: Vec<_> = src.iter().map(|p| truth.apply(p)).collect();
+        let est = kabsch(&src, &dst, None).unwrap();
+        assert!((est.r - truth.r).abs().max() < 1e-9);
+        assert!((est.r.determinant() - 1.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn degenerate_inputs_are_errors() {
+        let line: Vec<_> = (0..5).map(|i| Vector3::new(i as f64, 0.0, 0.0)).collect();
+        assert!(kabsch(&line, &line, None).is_err());
+        let same = vec![Vector3::new(1.0, 1.0, 1.0); 4];
+        assert!(kabsch(&same, &same, None).is_err());
+        let two = vec![Vector3::zeros(), Vector3::x()];
+        assert!(kabsch(&two, &two, None).is_err());
+        let mut rng = Rng::new(1);
+        let a = random_cloud(&mut rng, 4, 1.0);
+        assert!(kabsch(&a, &a[..3], None).is_err());
+        let mut nan = a.clone();
+        nan[2].y = f64::NAN;
+        assert!(kabsch(&a, &nan, None).is_err());
+        assert!(kabsch(&a, &a, Some(&[0.0; 4])).is_err());
+        assert!(kabsch(&a, &a, Some(&[1.0, -1.0, 1.0, 1.0])).is_err());
+    }
+}

@@ -1,0 +1,1 @@
+"""binsight trainer: datasets, networks, training, ONNX export and inference, validation."""
