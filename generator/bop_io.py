@@ -46,7 +46,9 @@ def read_json(path: str | Path) -> Any:
     try:
         return json.loads(text)
     except json.JSONDecodeError as e:
-        what = "truncated JSON" if e.pos >= len(text.rstrip()) else "malformed JSON"
+        # The parser stops at the end of the text for a cut file; an open string also means cut.
+        cut = e.pos >= len(text.rstrip()) or e.msg.startswith("Unterminated string")
+        what = "truncated JSON" if cut else "malformed JSON"
         raise BinsightError(f"{what}: {e.msg} at line {e.lineno} column {e.colno}", file=path) from None
 
 

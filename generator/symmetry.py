@@ -167,12 +167,8 @@ def detect_symmetries(
         continuous.append({"axis": [float(x) for x in a], "offset": [float(x) for x in c]})
     elif n >= 2:
         gens.append(about_point(rotation(a, 2 * np.pi / n), c))
-    flip = None
-    if n != 1:
-        flip = _flip(tester, a, c, np.pi if n == 0 else np.pi / n)
-    else:
-        # No rotation about any axis: a flip would have been found as order 2.
-        flip = None
+    # Without any rotation a flip would already have been found as order 2.
+    flip = _flip(tester, a, c, np.pi if n == 0 else np.pi / n) if n != 1 else None
     if flip is not None:
         gens.append(flip)
     discrete = _closure(gens) if gens else []

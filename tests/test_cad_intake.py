@@ -1,0 +1,73 @@
+import json
+import subprocess
+import sys
+
+import numpy as np
+import trimesh
+
+import rust_core
+from generator import bop_io
+from generator.cad_intake import intake, write_models
+from generator.config import CadConfig
+
+
+def _quiet(*_a, **_k):
+    pass
+
+
+def test_cad_writes_bop_models_in_mm_centred_with_normals(tmp_path, shared_cad):
+    cfg = CadConfig()
+    res = intake(str(shared_cad / "wrench_spark_plug_19.ply"), cfg, log=_quiet)
+    models = write_models(res, tmp_path, cfg)
+    m = trimesh.load(models / "obj_000001.ply", process=False)
+    lo, hi = m.bounds
+    assert np.allclose((lo + hi) / 2, 0, atol=1e-6)  # BOP: bounding-box centre at the origin
+    assert 'nx' in (models / "obj_000001.ply").read_bytes()[:400].decode("latin-1")
+    info = bop_io.read_models_info(models / "models_info.json")[1]
+    assert abs(info["diameter"] - 172.2) < 0.5  # README of shared/cad: ~172 mm
+    assert np.allclose([info["min_x"], info["min_y"], info["min_z"]], lo, atol=1e-6)
+    # rust_core reads the same file with the same values.
+    rinfo = rust_core.read_models_info(models / "models_info.json")[1]
+    assert rinfo["diameter"] == info["diameter"]
+    kp = json.loads((models / "obj_000001_keypoints.json").read_text())
+    assert len(kp["keypoints"]) == 11 and kp["center_index"] == 10
+    report = json.loads((models / "obj_000001_intake.json").read_text())
+    assert report["units"]["units"] == "mm" and len(report["offset_mm"]) == 3
+
+
+def test_offset_maps_file_coordinates_to_the_model_frame(tmp_path, shared_cad):
+    src = trimesh.load(shared_cad / "angle_block.STL", force="mesh", process=False)
+    res = intake(str(shared_cad / "angle_block.STL"), CadConfig(symmetry="none"), log=_quiet)
+    moved = src.vertices * res.units.scale_to_mm - np.asarray(res.offset_mm)
+    assert np.allclose(moved.min(0), res.mesh.vertices.min(0), atol=1e-6)
+
+
+def test_non_watertight_multi_body_mesh_is_reported_not_refused(shared_cad):
+    lines = []
+    res = intake(str(shared_cad / "cycloidal.ply"), CadConfig(symmetry="none"), log=lines.append)
+    assert not res.repair.watertight and res.repair.bodies > 50
+    assert any("not watertight" in s for s in lines) and any("separate bodies" in s for s in lines)
+    assert res.figures.volume is None
+
+
+def test_repair_merges_split_vertices_of_stl(shared_cad):
+    res = intake(str(shared_cad / "round.stl"), CadConfig(symmetry="none"), log=_quiet)
+    assert res.repair.vertices_merged > 0 and res.repair.watertight
+
+
+def test_same_input_gives_identical_files(tmp_path):
+    for d in ("a", "b"):
+        r = subprocess.run([sys.executable, "-m", "generator.cli", "cad", "nut", "--out", str(tmp_path / d)],
+                           capture_output=True, text=True)
+        assert r.returncode == 0, r.stderr
+        assert "symmetry: D6" in r.stdout
+    for f in ("obj_000001.ply", "models_info.json", "obj_000001_keypoints.json"):
+        assert (tmp_path / "a/models" / f).read_bytes() == (tmp_path / "b/models" / f).read_bytes()
+
+
+def test_second_object_is_added_to_models_info(tmp_path):
+    cfg = CadConfig(symmetry="none")
+    write_models(intake("bracket", cfg, obj_id=1, log=_quiet), tmp_path, cfg)
+    write_models(intake("nut", cfg, obj_id=2, log=_quiet), tmp_path, cfg)
+    info = bop_io.read_models_info(tmp_path / "models" / "models_info.json")
+    assert sorted(info) == [1, 2]
