@@ -37,4 +37,10 @@ def write_exr(path: _Path, image: npt.NDArray[np.float32]) -> None: ...
 def check_scene(scene_dir: _Path) -> dict[str, Any]: ...
 def scene_depth_mm(scene_dir: _Path, im_id: int) -> npt.NDArray[np.float32]: ...
 
+# --- rasterisation -----------------------------------------------------------------------------
+def rasterize(
+    instances: list[tuple[_Array, _Array]], K: _Array, width: int, height: int, amodal: bool = False
+) -> dict[str, npt.NDArray[Any]]:
+    """Z-buffer of meshes in the camera frame (mm): {"depth", "index", and "amodal" (n, H, W)}."""
+
 # --- pose estimation (fusion, RANSAC, ICP, scoring, metrics) ----------------------------------

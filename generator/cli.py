@@ -80,6 +80,10 @@ def build_parser() -> argparse.ArgumentParser:
     k.add_argument("dataset", metavar="DIR")
     _common(k)
     k.set_defaults(func=cmd_check)
+
+    from trainer.commands import register as register_trainer
+
+    register_trainer(sub, _common)
     return p
 
 

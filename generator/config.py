@@ -10,13 +10,11 @@ from pathlib import Path
 from typing import Any, Literal
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import BaseModel, Field, ValidationError, model_validator
 
+from generator.config_base import Section
 from generator.errors import BinsightError
-
-
-class Section(BaseModel):
-    model_config = ConfigDict(extra="forbid", validate_assignment=True)
+from trainer.config_schema import TrainConfig
 
 
 class CadConfig(Section):
@@ -44,6 +42,7 @@ class CadConfig(Section):
 
 class Config(Section):
     cad: CadConfig = CadConfig()
+    train: TrainConfig = TrainConfig()
 
 
 def _allowed_keys(model: type[BaseModel], loc: tuple[Any, ...]) -> list[str] | None:

@@ -2,13 +2,18 @@
 
 pub mod bop;
 pub mod camera;
+pub mod error;
+pub mod fusion;
 pub mod geom;
 pub mod icp;
+pub mod images;
 pub mod kabsch;
 pub mod metrics;
-pub mod error;
-pub mod images;
+pub mod pipeline;
+pub mod ransac;
+pub mod raster;
 pub mod scene;
+pub mod score;
 
 #[cfg(feature = "python")]
 mod py;

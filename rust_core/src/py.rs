@@ -3,6 +3,7 @@
 use crate::bop::{self, Camera, GtInfo, GtPose, ResultRow, SceneCamera};
 use crate::error::{CoreError, ErrorKind};
 use crate::images::{self, Plane};
+use crate::raster;
 use crate::scene;
 use nalgebra::{Matrix3, Vector3};
 use numpy::{PyArray1, PyArrayMethods, PyReadonlyArrayDyn, PyUntypedArrayMethods};
@@ -142,8 +143,12 @@ fn write_scene_camera(path: PathBuf, entries: &Bound<'_, PyDict>) -> PyResult<()
             SceneCamera {
                 cam_k: mat3(&item(d, "cam_K", &ctx)?, &format!("{ctx}.cam_K"))?,
                 depth_scale: item(d, "depth_scale", &ctx)?.extract()?,
-                r_w2c: r.map(|r| mat3(&r, &format!("{ctx}.cam_R_w2c"))).transpose()?,
-                t_w2c: t.map(|t| vec3(&t, &format!("{ctx}.cam_t_w2c"))).transpose()?,
+                r_w2c: r
+                    .map(|r| mat3(&r, &format!("{ctx}.cam_R_w2c")))
+                    .transpose()?,
+                t_w2c: t
+                    .map(|t| vec3(&t, &format!("{ctx}.cam_t_w2c")))
+                    .transpose()?,
             },
         );
     }
@@ -384,6 +389,76 @@ fn scene_depth_mm(py: Python<'_>, scene_dir: PathBuf, im_id: u32) -> PyResult<Bo
     plane_to_np(py, s.depth_mm(im_id).map_err(to_py)?)
 }
 
+/// Z-buffer rasterisation: `instances` is a sequence of (vertices (N, 3) in the camera frame, mm,
+/// faces (M, 3)). Returns {"depth": (H, W) float32 planar z (0 = nothing), "index": (H, W) int32
+/// instance seen (-1 = background)} and, with amodal=True, "amodal": (n, H, W) bool masks of each
+/// instance alone.
+#[pyfunction]
+#[pyo3(signature = (instances, K, width, height, amodal=false))]
+#[allow(non_snake_case)]
+fn rasterize<'py>(
+    py: Python<'py>,
+    instances: &Bound<'py, PyAny>,
+    K: &Bound<'py, PyAny>,
+    width: usize,
+    height: usize,
+    amodal: bool,
+) -> PyResult<Bound<'py, PyDict>> {
+    let k = mat3(K, "K")?;
+    let mut verts: Vec<Vec<[f64; 3]>> = Vec::new();
+    let mut faces: Vec<Vec<[usize; 3]>> = Vec::new();
+    for (n, item) in instances.try_iter()?.enumerate() {
+        let item = item?;
+        let v = item.get_item(0)?;
+        let f = item.get_item(1)?;
+        let (vd, vs) = f64_array(&v, &format!("instances[{n}].vertices"))?;
+        let (fd, fs) = f64_array(&f, &format!("instances[{n}].faces"))?;
+        if vs.len() != 2 || vs[1] != 3 || fs.len() != 2 || fs[1] != 3 {
+            return Err(PyValueError::new_err(format!(
+                "instances[{n}]: expected vertices (N, 3) and faces (M, 3), got {vs:?} and {fs:?}"
+            )));
+        }
+        if fd.iter().any(|x| *x < 0.0 || x.fract() != 0.0) {
+            return Err(PyValueError::new_err(format!(
+                "instances[{n}].faces: indices must be non-negative integers"
+            )));
+        }
+        verts.push(vd.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect());
+        faces.push(
+            fd.chunks_exact(3)
+                .map(|c| [c[0] as usize, c[1] as usize, c[2] as usize])
+                .collect(),
+        );
+    }
+    let inst: Vec<raster::Instance> = verts
+        .iter()
+        .zip(&faces)
+        .map(|(v, f)| raster::Instance {
+            vertices: v,
+            faces: f,
+        })
+        .collect();
+    let (r, masks) = raster::rasterize(&k, &inst, width, height, amodal).map_err(to_py)?;
+    let d = PyDict::new(py);
+    d.set_item(
+        "depth",
+        PyArray1::from_vec(py, r.depth).reshape([height, width])?,
+    )?;
+    d.set_item(
+        "index",
+        PyArray1::from_vec(py, r.index).reshape([height, width])?,
+    )?;
+    if amodal {
+        let n = masks.len();
+        let flat: Vec<bool> = masks.into_iter().flatten().collect();
+        d.set_item(
+            "amodal",
+            PyArray1::from_vec(py, flat).reshape([n, height, width])?,
+        )?;
+    }
+    Ok(d)
+}
+
 #[pymodule]
 fn rust_core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("BopFormatError", m.py().get_type::<BopFormatError>())?;
@@ -406,6 +481,7 @@ fn rust_core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(write_exr, m)?)?;
     m.add_function(wrap_pyfunction!(check_scene, m)?)?;
     m.add_function(wrap_pyfunction!(scene_depth_mm, m)?)?;
+    m.add_function(wrap_pyfunction!(rasterize, m)?)?;
     crate::py_algo::register(m)?;
     Ok(())
 }
