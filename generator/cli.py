@@ -48,6 +48,19 @@ def cmd_check(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_generate(args: argparse.Namespace) -> int:
+    from generator.config import load_config
+    from generator.generate import generate
+
+    sets = list(args.sets)
+    for key, value in (("scenes", args.scenes), ("seed", args.seed), ("workers", args.workers)):
+        if value is not None:
+            sets.append(f"generate.{key}={value}")
+    cfg = load_config(args.config, sets)
+    reports = generate(cfg, args.out, args.split, preview=args.preview)
+    return 0 if all(r.status != "failed" for r in reports) else 1
+
+
 def build_parser() -> argparse.ArgumentParser:
     from generator import __version__
     from generator.parts import PARTS
@@ -71,6 +84,20 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--obj-id", type=int, default=1, help="BOP object id (default 1)")
     _common(c)
     c.set_defaults(func=cmd_cad)
+
+    g = sub.add_parser(
+        "generate",
+        help="render a BOP dataset of physics-dropped bins seen from eye-in-hand views (Blender)",
+        description="Deterministic, resumable synthetic bin-picking scenes in BOP format.",
+    )
+    g.add_argument("--out", required=True, metavar="DIR", help="dataset folder (models/, camera.json, SPLIT/)")
+    g.add_argument("--split", default="train_pbr", choices=["train_pbr", "test"])
+    g.add_argument("--scenes", type=int, help="number of scenes (default from config: generate.scenes)")
+    g.add_argument("--seed", type=int, help="dataset seed (generate.seed)")
+    g.add_argument("--workers", type=int, help="parallel Blender processes (generate.workers)")
+    g.add_argument("--preview", action="store_true", help="write a contact sheet of the first scene")
+    _common(g)
+    g.set_defaults(func=cmd_generate)
 
     k = sub.add_parser(
         "check",

@@ -40,8 +40,163 @@ class CadConfig(Section):
         return self
 
 
+Range = tuple[float, float]
+
+
+def _ordered(name: str, r: tuple) -> None:
+    if r[0] > r[1]:
+        raise ValueError(f"{name} must be [low, high] with low <= high, got {list(r)}")
+
+
+class CameraConfig(Section):
+    """Intrinsics; the default is an Ensenso-N35-like camera cropped to 640x512."""
+
+    width: int = Field(640, ge=16, le=8192)
+    height: int = Field(512, ge=16, le=8192)
+    fx: float = Field(1083.0, gt=0)
+    fy: float = Field(1083.0, gt=0)
+    cx: float | None = None  # None: the image centre, (width - 1) / 2
+    cy: float | None = None
+    depth_scale: float = Field(0.1, gt=0, le=10.0)  # mm per unit of the uint16 depth PNGs
+
+
+class ViewPlanConfig(Section):
+    """Eye-in-hand views on a spherical cap above the bin centre."""
+
+    views: int = Field(8, ge=1, le=128)
+    polar_deg: Range = (0.0, 30.0)
+    distance_mm: Range = (600.0, 800.0)
+    lookat_jitter_mm: float = Field(20.0, ge=0, le=500)
+    roll_deg: Range = (-180.0, 180.0)
+    poses_file: str | None = None  # JSON list of {"R_w2c": [9], "t_w2c": [3]} replaces the plan
+
+    @model_validator(mode="after")
+    def _ranges(self) -> ViewPlanConfig:
+        _ordered("polar_deg", self.polar_deg)
+        _ordered("distance_mm", self.distance_mm)
+        _ordered("roll_deg", self.roll_deg)
+        if self.polar_deg[0] < 0 or self.polar_deg[1] > 89:
+            raise ValueError("polar_deg must lie in [0, 89]")
+        if self.distance_mm[0] < 100:
+            raise ValueError("distance_mm must be at least 100")
+        return self
+
+
+class BinConfig(Section):
+    inner_mm: tuple[float, float, float] = (300.0, 200.0, 100.0)
+    jitter_mm: float = Field(20.0, ge=0, le=200)
+    # Thin walls let parts tunnel through in Bullet; 50 mm was measured to hold.
+    wall_mm: float = Field(50.0, ge=30, le=500)
+    floor_mm: float = Field(50.0, ge=30, le=500)
+
+
+class PartsConfig(Section):
+    count: tuple[int, int] = (12, 20)
+    distractors: list[str] = []  # CAD files or embedded part names, annotated with obj_id 2, 3, ...
+    distractor_count: tuple[int, int] = (0, 0)
+    drop_height_mm: float = Field(60.0, ge=0, le=2000)  # above the rim, for the lowest part
+
+    @model_validator(mode="after")
+    def _ranges(self) -> PartsConfig:
+        _ordered("count", self.count)
+        _ordered("distractor_count", self.distractor_count)
+        if self.count[0] < 1:
+            raise ValueError("count must be at least 1")
+        return self
+
+
+class PhysicsConfig(Section):
+    shape: Literal["CONVEX_HULL", "MESH"] = "CONVEX_HULL"
+    world_scale: float = Field(1.0, ge=1.0, le=100.0)  # x10 makes MESH shapes robust at real scale
+    fps: int = Field(60, ge=10, le=1000)
+    substeps: int = Field(10, ge=1, le=100)
+    solver_iterations: int = Field(20, ge=1, le=200)
+    max_seconds: float = Field(8.0, gt=0, le=60)
+    speed_threshold_mm_s: float = Field(5.0, gt=0)
+    calm_seconds: float = Field(0.3, ge=0, le=10)
+    margin_mm: float = Field(0.2, ge=0, le=5)
+    friction: float = Field(0.5, ge=0, le=2)
+    restitution: float = Field(0.1, ge=0, le=1)
+    min_parts_kept: int = Field(1, ge=0)
+
+
+class MaterialConfig(Section):
+    metallic: Range = (0.6, 1.0)
+    roughness: Range = (0.05, 0.5)
+    palettes: list[Literal["steel", "brass", "aluminium", "dark_steel", "copper"]] = ["steel", "brass", "aluminium"]
+    colour_jitter: float = Field(0.05, ge=0, le=0.5)
+    wear: Range = (0.0, 0.15)  # roughness variation by procedural noise (scratches and wear)
+    bump: Range = (0.0, 0.1)
+    bin_roughness: Range = (0.3, 0.9)
+    ground_roughness: Range = (0.3, 1.0)
+
+    @model_validator(mode="after")
+    def _ranges(self) -> MaterialConfig:
+        for n in ("metallic", "roughness", "wear", "bump", "bin_roughness", "ground_roughness"):
+            r = getattr(self, n)
+            _ordered(n, r)
+            if r[0] < 0 or r[1] > 1:
+                raise ValueError(f"{n} must lie in [0, 1]")
+        if not self.palettes:
+            raise ValueError("palettes must not be empty")
+        return self
+
+
+class LightConfig(Section):
+    count: tuple[int, int] = (1, 4)
+    types: list[Literal["POINT", "AREA", "SPOT"]] = ["POINT", "AREA", "SPOT"]
+    power_w: Range = (20.0, 150.0)
+    temperature_k: Range = (3500.0, 7500.0)
+    distance_mm: Range = (700.0, 1500.0)
+    polar_deg: Range = (0.0, 60.0)
+    world_strength: Range = (0.05, 0.6)
+
+    @model_validator(mode="after")
+    def _ranges(self) -> LightConfig:
+        for n in ("count", "power_w", "temperature_k", "distance_mm", "polar_deg", "world_strength"):
+            _ordered(n, getattr(self, n))
+        if self.count[0] < 1:
+            raise ValueError("count must be at least 1")
+        return self
+
+
+class RenderConfig(Section):
+    samples: int = Field(8, ge=1, le=4096)
+    denoise: bool = True
+    max_bounces: int = Field(3, ge=0, le=32)
+    threads: int = Field(2, ge=1, le=256)
+
+
+class SensorNoiseConfig(Section):
+    """Applied to the rendered RGB after Blender."""
+
+    noise_std: Range = (0.0, 3.0)  # 8-bit levels
+    blur_sigma_px: Range = (0.0, 0.7)
+    exposure: Range = (0.85, 1.15)
+
+
+class GenerateConfig(Section):
+    """Scene generation (`binsight generate`)."""
+
+    part: str = "bracket"  # CAD file or embedded part name; obj_id 1
+    scenes: int = Field(10, ge=1, le=100_000)
+    seed: int = Field(0, ge=0)
+    workers: int = Field(1, ge=1, le=64)
+    retries: int = Field(3, ge=0, le=20)
+    camera: CameraConfig = CameraConfig()
+    view_plan: ViewPlanConfig = ViewPlanConfig()
+    bin: BinConfig = BinConfig()
+    parts: PartsConfig = PartsConfig()
+    physics: PhysicsConfig = PhysicsConfig()
+    material: MaterialConfig = MaterialConfig()
+    lights: LightConfig = LightConfig()
+    render: RenderConfig = RenderConfig()
+    sensor_noise: SensorNoiseConfig = SensorNoiseConfig()
+
+
 class Config(Section):
     cad: CadConfig = CadConfig()
+    generate: GenerateConfig = GenerateConfig()
     train: TrainConfig = TrainConfig()
 
 

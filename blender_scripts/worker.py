@@ -1,0 +1,78 @@
+"""Renders one scene job in this process: `python -m blender_scripts.worker JOB.json`.
+
+Reads the job (written by generator/blender_job.py), drops the parts, removes those that left the
+bin, renders every view's passes into the job's folder and writes result.json there last, so a
+result.json means the folder is complete. Run one job per process: memory stays flat.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+import time
+
+
+def _inside_bin(loc_mm, bin_spec: dict) -> bool:
+    ix, iy, iz = bin_spec["inner_mm"]
+    x, y, z = loc_mm
+    return abs(x) <= ix / 2 and abs(y) <= iy / 2 and -1.0 <= z <= iz + 40.0
+
+
+def run(job_path: str) -> None:
+    import bpy
+
+    from blender_scripts import bphysics, brender, bscene
+
+    with open(job_path) as f:
+        job = json.load(f)
+    out = job["out_dir"]
+    timings: dict[str, float] = {}
+    t = time.time()
+    bscene.reset()
+    statics = bscene.build_bin(job["bin"])
+    bscene.build_ground(job["ground"], job["bin"]["floor_mm"])
+    parts = []
+    for p in job["parts"]:
+        ob = bscene.import_ply(job["models"][str(p["obj_id"])], f"part{p['inst']}")
+        bscene.place(ob, p["location_mm"], p["quat_wxyz"])
+        ob.data.materials.clear()
+        ob.data.materials.append(bscene.principled(f"mat{p['inst']}", p["material"]))
+        parts.append(ob)
+    timings["build"] = time.time() - t
+    t = time.time()
+    sim = bphysics.simulate(parts, statics, job["physics"])
+    timings["physics"] = time.time() - t
+    kept = []
+    for p, ob, (loc_m, quat) in zip(job["parts"], parts, sim["poses"], strict=True):
+        loc_mm = [c * 1000.0 for c in loc_m]
+        inside = _inside_bin(loc_mm, job["bin"])
+        kept.append({"inst": p["inst"], "obj_id": p["obj_id"], "target": p["target"], "location_mm": loc_mm,
+                     "quat_wxyz": list(quat), "kept": inside})
+        if inside:
+            ob.pass_index = p["inst"] + 1
+        else:
+            bpy.data.objects.remove(ob, do_unlink=True)
+    bscene.build_lights(job["lights"])
+    bscene.build_world(job["world"])
+    brender.setup_render(job["render"], job["width"], job["height"])
+    cam_data = bpy.data.cameras.new("cam")
+    cam_ob = bpy.data.objects.new("cam", cam_data)
+    bpy.context.scene.collection.objects.link(cam_ob)
+    bpy.context.scene.camera = cam_ob
+    t = time.time()
+    views = []
+    for v, cam in enumerate(job["cameras"]):
+        brender.set_camera(cam_ob, job["K"], job["width"], job["height"], cam["R_w2c"], cam["t_w2c"])
+        views.append(brender.render_view(out, v))
+    timings["render"] = time.time() - t
+    result = {"physics": {k: sim[k] for k in ("settled", "settle_time_s", "frames", "wall_s")},
+              "parts": kept, "views": views, "timings": timings}
+    tmp = os.path.join(out, "result.json.tmp")
+    with open(tmp, "w") as f:
+        json.dump(result, f, indent=1)
+    os.replace(tmp, os.path.join(out, "result.json"))
+
+
+if __name__ == "__main__":
+    run(sys.argv[1])
