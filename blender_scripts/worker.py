@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import os
+import resource
 import sys
 import time
 
@@ -28,7 +29,9 @@ def run(job_path: str) -> None:
         job = json.load(f)
     out = job["out_dir"]
     timings: dict[str, float] = {}
+    cpu: dict[str, float] = {}
     t = time.time()
+    c = time.process_time()
     bscene.reset()
     statics = bscene.build_bin(job["bin"])
     bscene.build_ground(job["ground"], job["bin"]["floor_mm"])
@@ -40,9 +43,11 @@ def run(job_path: str) -> None:
         ob.data.materials.append(bscene.principled(f"mat{p['inst']}", p["material"]))
         parts.append(ob)
     timings["build"] = time.time() - t
-    t = time.time()
+    cpu["build"] = time.process_time() - c
+    t, c = time.time(), time.process_time()
     sim = bphysics.simulate(parts, statics, job["physics"])
     timings["physics"] = time.time() - t
+    cpu["physics"] = time.process_time() - c
     kept = []
     for p, ob, (loc_m, quat) in zip(job["parts"], parts, sim["poses"], strict=True):
         loc_mm = [c * 1000.0 for c in loc_m]
@@ -60,14 +65,16 @@ def run(job_path: str) -> None:
     cam_ob = bpy.data.objects.new("cam", cam_data)
     bpy.context.scene.collection.objects.link(cam_ob)
     bpy.context.scene.camera = cam_ob
-    t = time.time()
+    t, c = time.time(), time.process_time()
     views = []
     for v, cam in enumerate(job["cameras"]):
         brender.set_camera(cam_ob, job["K"], job["width"], job["height"], cam["R_w2c"], cam["t_w2c"])
         views.append(brender.render_view(out, v))
     timings["render"] = time.time() - t
+    cpu["render"] = time.process_time() - c  # all of Cycles' threads
+    peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     result = {"physics": {k: sim[k] for k in ("settled", "settle_time_s", "frames", "wall_s")},
-              "parts": kept, "views": views, "timings": timings}
+              "parts": kept, "views": views, "timings": timings, "cpu": cpu, "peak_rss_mb": peak_mb}
     tmp = os.path.join(out, "result.json.tmp")
     with open(tmp, "w") as f:
         json.dump(result, f, indent=1)

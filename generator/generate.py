@@ -142,6 +142,7 @@ def build_scene(
                 times.add("physics", result["timings"]["physics"])
                 times.add("rgb", result["timings"]["render"])
                 times.add("build", result["timings"]["build"])
+                cpu = {f"{k}_cpu": v for k, v in result["cpu"].items()}
                 kept = [p for p in result["parts"] if p["kept"] and p["target"]]
                 if not result["physics"]["settled"] or len(kept) < g.physics.min_parts_kept:
                     raise _PhysicsFailedError(
@@ -158,6 +159,8 @@ def build_scene(
                         "settle_time_s": result["physics"]["settle_time_s"],
                         "max_interpenetration_mm": pen,
                         "stage_seconds": times.seconds,
+                        "blender_cpu_seconds": cpu,
+                        "blender_peak_rss_mb": result["peak_rss_mb"],
                     }
                 )
                 atomic.write_json(stage / "scene_meta.json", {"plan": plan, "stats": stats})
@@ -200,6 +203,8 @@ def generate(
     )
     g = cfg.generate
     (out / split).mkdir(parents=True, exist_ok=True)
+    for stale in [*(out / split).glob(".*.partial"), *(out / split).glob(".*.old")]:
+        shutil.rmtree(stale, ignore_errors=True)  # left by a run that was killed mid-scene
     reports: list[SceneReport] = []
     with (
         ThreadPoolExecutor(max_workers=g.workers) as pool,
