@@ -20,10 +20,44 @@ def _inside_bin(loc_mm, bin_spec: dict) -> bool:
     return abs(x) <= ix / 2 and abs(y) <= iy / 2 and -1.0 <= z <= iz + 40.0
 
 
+def render_ir_pair(out, v, cam, cam_ob, projector, job, stereo) -> dict[str, str]:
+    """The IR pair under the projector (other lights off, weak ambient), same materials as RGB."""
+    import bpy
+
+    from blender_scripts import bprojector, brender
+
+    scene = bpy.context.scene
+    lights = [ob for ob in scene.objects if ob.type == "LIGHT" and ob is not projector]
+    bg = scene.world.node_tree.nodes["Background"]
+    saved = (scene.cycles.samples, scene.cycles.use_denoising, bg.inputs["Strength"].default_value)
+    for ob in lights:
+        ob.hide_render = True
+    projector.hide_render = False
+    bprojector.place_like_camera(projector, cam["R_w2c"], cam["t_w2c"], stereo["projector_offset_mm"])
+    bg.inputs["Strength"].default_value = stereo["ambient"]
+    scene.cycles.samples = stereo["samples"]
+    scene.cycles.use_denoising = stereo["denoise"]
+    passes = scene.node_tree.nodes["passes"]
+    passes.mute = True  # the depth and index passes belong to the RGB view
+    paths = {}
+    for side, t_w2c in (("left", cam["t_w2c"]), ("right", bprojector.right_t_w2c(cam["t_w2c"], stereo["baseline_mm"]))):
+        brender.set_camera(cam_ob, job["K"], job["width"], job["height"], cam["R_w2c"], t_w2c)
+        path = os.path.join(out, f"ir_{side}_{v:03d}.png")
+        scene.render.filepath = path
+        bpy.ops.render.render(write_still=True)
+        paths[f"ir_{side}"] = path
+    passes.mute = False
+    for ob in lights:
+        ob.hide_render = False
+    projector.hide_render = True
+    scene.cycles.samples, scene.cycles.use_denoising, bg.inputs["Strength"].default_value = saved
+    return paths
+
+
 def run(job_path: str) -> None:
     import bpy
 
-    from blender_scripts import bphysics, brender, bscene
+    from blender_scripts import bphysics, bprojector, brender, bscene
 
     with open(job_path) as f:
         job = json.load(f)
@@ -65,13 +99,26 @@ def run(job_path: str) -> None:
     cam_ob = bpy.data.objects.new("cam", cam_data)
     bpy.context.scene.collection.objects.link(cam_ob)
     bpy.context.scene.camera = cam_ob
-    t, c = time.time(), time.process_time()
+    stereo = job.get("stereo")
+    projector = None
+    if stereo:
+        K = job["K"]
+        fov_tan = 1.15 * max(job["width"] / 2 / K[0], job["height"] / 2 / K[4])
+        projector = bprojector.build_projector(stereo["projector"], fov_tan)
     views = []
+    timings["render"] = timings["ir"] = 0.0
+    cpu["render"] = cpu["ir"] = 0.0
     for v, cam in enumerate(job["cameras"]):
+        t, c = time.time(), time.process_time()
         brender.set_camera(cam_ob, job["K"], job["width"], job["height"], cam["R_w2c"], cam["t_w2c"])
         views.append(brender.render_view(out, v))
-    timings["render"] = time.time() - t
-    cpu["render"] = time.process_time() - c  # all of Cycles' threads
+        timings["render"] += time.time() - t
+        cpu["render"] += time.process_time() - c  # all of Cycles' threads
+        if stereo:
+            t, c = time.time(), time.process_time()
+            views[-1].update(render_ir_pair(out, v, cam, cam_ob, projector, job, stereo))
+            timings["ir"] += time.time() - t
+            cpu["ir"] += time.process_time() - c
     peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     result = {"physics": {k: sim[k] for k in ("settled", "settle_time_s", "frames", "wall_s")},
               "parts": kept, "views": views, "timings": timings, "cpu": cpu, "peak_rss_mb": peak_mb}

@@ -7,3 +7,6 @@ generate:
   parts: {count: [4, 4]}
   physics: {max_seconds: 6}
   render: {samples: 2, threads: 2}
+  # The generator's geometry tests compare depth/ with the ideal depth; tests/test_stereo.py covers
+  # the stereo depth on its own small scenes.
+  stereo: {enabled: false}

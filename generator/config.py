@@ -175,6 +175,69 @@ class SensorNoiseConfig(Section):
     exposure: Range = (0.85, 1.15)
 
 
+class ProjectorConfig(Section):
+    """The dot projector: the pattern is fixed per sensor (its own seed), like a real device."""
+
+    power_w: float = Field(60.0, gt=0, le=10_000)
+    density: float = Field(0.3, gt=0, le=0.9)  # fraction of the pattern covered by dots
+    dot_radius_px: float = Field(0.8, gt=0.3, le=10)  # in pattern pixels
+    # Pattern pixels per camera pixel (seen from the rig): about one keeps dots near pixel size.
+    pattern_scale: float = Field(1.0, gt=0.1, le=8)
+    seed: int = Field(1234, ge=0)
+
+
+class SgbmConfig(Section):
+    """OpenCV StereoSGBM; P1 = p1_factor * block^2 and P2 = p2_factor * block^2 (single channel)."""
+
+    mode: Literal["SGBM", "HH", "3WAY", "HH4"] = "3WAY"
+    block_size: int = Field(5, ge=1, le=31)
+    p1_factor: float = Field(8.0, ge=0)
+    p2_factor: float = Field(32.0, ge=0)
+    disp12_max_diff: int = Field(1, ge=-1, le=64)  # the left-right consistency check (px); -1 = off
+    uniqueness_ratio: int = Field(10, ge=0, le=100)
+    speckle_window_size: int = Field(100, ge=0, le=10_000)
+    speckle_range: int = Field(2, ge=0, le=64)
+    pre_filter_cap: int = Field(63, ge=1, le=63)
+
+    @model_validator(mode="after")
+    def _odd(self) -> SgbmConfig:
+        if self.block_size % 2 == 0:
+            raise ValueError(f"block_size must be odd, got {self.block_size}")
+        if self.p2_factor <= self.p1_factor:
+            raise ValueError("p2_factor must be greater than p1_factor (OpenCV requires P2 > P1)")
+        return self
+
+
+class DepthNoiseConfig(Section):
+    quantization_mm: float = Field(0.0, ge=0, le=50)  # the sensor's depth step; 0 = SGBM's 1/16 px only
+    flying_pixel_prob: float = Field(0.0, ge=0, le=1)  # at depth edges, mix the two surfaces
+    disparity_noise_px: float = Field(0.0, ge=0, le=5)
+
+
+class StereoConfig(Section):
+    """Simulated active stereo: depth/ holds the stereo depth (registered to RGB, the left camera)."""
+
+    enabled: bool = True
+    baseline_mm: float = Field(101.0, gt=1, le=2000)  # Ensenso N35-like
+    projector_offset_mm: float | None = None  # along +x from the left camera; None: baseline / 2
+    depth_range_mm: Range = (450.0, 1100.0)  # sets the SGBM disparity search range
+    # 4 spp + fast OIDN: 95% valid part pixels at 640x512 for a CPU cost at or below the RGB view's.
+    samples: int = Field(4, ge=1, le=4096)
+    denoise: bool = True
+    ambient: float = Field(0.02, ge=0, le=10)  # world strength in the IR pass
+    keep_ir: bool = False  # also store ir_left/ and ir_right/
+    projector: ProjectorConfig = ProjectorConfig()
+    sgbm: SgbmConfig = SgbmConfig()
+    noise: DepthNoiseConfig = DepthNoiseConfig()
+
+    @model_validator(mode="after")
+    def _range(self) -> StereoConfig:
+        _ordered("depth_range_mm", self.depth_range_mm)
+        if self.depth_range_mm[0] <= 0:
+            raise ValueError("depth_range_mm must be positive")
+        return self
+
+
 class GenerateConfig(Section):
     """Scene generation (`binsight generate`)."""
 
@@ -192,6 +255,7 @@ class GenerateConfig(Section):
     lights: LightConfig = LightConfig()
     render: RenderConfig = RenderConfig()
     sensor_noise: SensorNoiseConfig = SensorNoiseConfig()
+    stereo: StereoConfig = StereoConfig()
 
 
 class Config(Section):

@@ -8,6 +8,7 @@ complete scenes, and a larger --scenes extends the dataset.
 from __future__ import annotations
 
 import json
+import math
 import os
 import shutil
 import subprocess
@@ -96,6 +97,25 @@ def _job(cfg: Config, plan: dict, out_dir: Path, models_dir: Path, K: np.ndarray
         "lights": plan["lights"],
         "world": plan["world"],
         "render": {**g.render.model_dump(), "seed": plan["render_seed"]},
+        "stereo": _stereo_job(g) if g.stereo.enabled else None,
+    }
+
+
+def _stereo_job(g) -> dict:
+    st = g.stereo
+    c = g.camera
+    # The pattern spans +-fov_tan on both axes; the worker uses the same margin of 15%.
+    fov_tan = 1.15 * max(c.width / 2 / c.fx, c.height / 2 / c.fy)
+    side = math.ceil(2 * fov_tan * c.fx * st.projector.pattern_scale)
+    projector = st.projector.model_dump()
+    projector["pattern_px"] = [side, side]
+    return {
+        "baseline_mm": st.baseline_mm,
+        "projector_offset_mm": st.baseline_mm / 2 if st.projector_offset_mm is None else st.projector_offset_mm,
+        "samples": st.samples,
+        "denoise": st.denoise,
+        "ambient": st.ambient,
+        "projector": projector,
     }
 
 
@@ -121,7 +141,7 @@ def run_blender(job: dict, job_dir: Path, log_path: Path) -> dict:
 
 
 def build_scene(
-    cfg: Config, out: Path, split: str, scene_id: int, models: dict[int, Model], fixed_views, sensor_depth_factory
+    cfg: Config, out: Path, split: str, scene_id: int, models: dict[int, Model], fixed_views
 ) -> SceneReport:
     final = out / split / f"{scene_id:06d}"
     if (final / "scene_gt_info.json").exists():
@@ -142,7 +162,9 @@ def build_scene(
                 times.add("physics", result["timings"]["physics"])
                 times.add("rgb", result["timings"]["render"])
                 times.add("build", result["timings"]["build"])
-                cpu = {f"{k}_cpu": v for k, v in result["cpu"].items()}
+                cpu = {("rgb" if k == "render" else k) + "_cpu": v for k, v in result["cpu"].items()}
+                if cpu.get("ir_cpu") == 0.0:
+                    del cpu["ir_cpu"]
                 kept = [p for p in result["parts"] if p["kept"] and p["target"]]
                 if not result["physics"]["settled"] or len(kept) < g.physics.min_parts_kept:
                     raise _PhysicsFailedError(
@@ -151,8 +173,9 @@ def build_scene(
                 t0 = time.time()
                 pen = max_interpenetration_mm(models, [p for p in result["parts"] if p["kept"]], seed=scene_id)
                 times.add("physics", time.time() - t0)
-                sensor = sensor_depth_factory(plan, stage) if sensor_depth_factory else None
-                stats = write_scene(stage, result, plan, models, K, w, h, g.camera.depth_scale, times, sensor)
+                times.add("ir", result["timings"].get("ir", 0.0))
+                stereo = g.stereo if g.stereo.enabled else None
+                stats = write_scene(stage, result, plan, models, K, w, h, g.camera.depth_scale, times, stereo)
                 stats.update(
                     {
                         "attempt": attempt,
@@ -186,9 +209,7 @@ def package_versions() -> dict[str, str]:
     return out
 
 
-def generate(
-    cfg: Config, out: str | Path, split: str, preview: bool = False, sensor_depth_factory=None
-) -> list[SceneReport]:
+def generate(cfg: Config, out: str | Path, split: str, preview: bool = False) -> list[SceneReport]:
     out = Path(out)
     if split not in SPLITS:
         raise BinsightError(f"unknown split '{split}' (allowed: {', '.join(SPLITS)})", field="--split")
@@ -211,7 +232,7 @@ def generate(
         tqdm(total=g.scenes, desc=f"generate {split}", unit="scene") as bar,
     ):
         futures = [
-            pool.submit(build_scene, cfg, out, split, k, models, fixed, sensor_depth_factory) for k in range(g.scenes)
+            pool.submit(build_scene, cfg, out, split, k, models, fixed) for k in range(g.scenes)
         ]
         for f in futures:
             rep = f.result()

@@ -12,7 +12,8 @@ import numpy as np
 import trimesh
 
 import rust_core
-from generator import bop_io
+from generator import atomic, bop_io
+from generator.stereo import depth_quality, stereo_depth, to_gray
 
 
 @dataclass
@@ -77,12 +78,14 @@ def write_scene(
     height: int,
     depth_scale: float,
     times: StageTimes,
-    sensor_depth=None,
+    stereo=None,
 ) -> dict:
     """Writes the BOP files of one scene into `scene_dir` (a staging folder). Returns per-scene stats.
 
-    `sensor_depth(view, depth_gt_mm) -> depth_mm` replaces the ideal depth in depth/ when given.
+    With a StereoConfig and IR renders in `result`, depth/ holds the stereo depth and
+    stereo_meta.json (beside the BOP files) its quality per image; otherwise depth/ is the ideal depth.
     """
+
     kept = [p for p in result["parts"] if p["kept"]]
     gt_parts = [p for p in kept if p["obj_id"] in models]
     world_poses = [(quat_to_R(p["quat_wxyz"]), np.asarray(p["location_mm"])) for p in gt_parts]
@@ -107,8 +110,20 @@ def write_scene(
         ras = rust_core.rasterize(instances, K, width, height, amodal=True) if instances else None
         times.add("masks", time.time() - t0)
         t0 = time.time()
-        depth_mm = depth_gt if sensor_depth is None else sensor_depth(v, depth_gt)
-        times.add("depth", time.time() - t0)
+        if stereo is not None and "ir_left" in view:
+            ir_l, ir_r = bop_io.read_rgb(view["ir_left"]), bop_io.read_rgb(view["ir_right"])
+            depth_mm = stereo_depth(ir_l, ir_r, float(K[0, 0]), stereo, seed=plan["noise"]["seed"] + 1000 + v)
+            if stereo.keep_ir:
+                for side, img in (("left", ir_l), ("right", ir_r)):
+                    path = scene_dir / f"ir_{side}" / f"{v:06d}.png"
+                    ok, buf = cv2.imencode(".png", to_gray(img))
+                    if not ok:
+                        raise RuntimeError(f"{path}: encoding failed")
+                    atomic.write_bytes(path, buf.tobytes())
+            times.add("stereo", time.time() - t0)
+        else:
+            depth_mm = depth_gt
+            times.add("depth", time.time() - t0)
         t0 = time.time()
         rgb = bop_io.read_rgb(view["rgb"])
         n = plan["noise"]
@@ -139,11 +154,16 @@ def write_scene(
                     "visib_fract": float(n_vis / n_all) if n_all else 0.0,
                 }
             )
+        if stereo is not None and "ir_left" in view:
+            parts_px = np.isin(index, [p["inst"] + 1 for p in gt_parts])
+            stats.setdefault("stereo", {})[str(v)] = depth_quality(depth_mm, depth_gt, parts_px)
         cams[v] = {"cam_K": K, "depth_scale": depth_scale, "cam_R_w2c": R_w2c, "cam_t_w2c": t_w2c}
         gts[v] = poses
         infos[v] = info
         times.add("write", time.time() - t0)
     t0 = time.time()
+    if "stereo" in stats:
+        atomic.write_json(scene_dir / "stereo_meta.json", {"per_image": stats["stereo"]})
     bop_io.write_scene_camera(scene_dir / "scene_camera.json", cams)
     bop_io.write_scene_gt(scene_dir / "scene_gt.json", gts)
     # Written last: its presence marks a complete scene even before the folder rename.

@@ -104,8 +104,8 @@ def make_dataset(
     f = 1083.0 * w / 640.0
     K = np.array([[f, 0, (w - 1) / 2], [0, f, (h - 1) / 2], [0, 0, 1]])
     bop_io.write_camera(
-        root / "camera.json", {"width": w, "height": h, "fx": f, "fy": f, "cx": K[0, 2], "cy": K[1, 2],
-                               "depth_scale": DEPTH_SCALE}
+        root / "camera.json",
+        {"width": w, "height": h, "fx": f, "fy": f, "cx": K[0, 2], "cy": K[1, 2], "depth_scale": DEPTH_SCALE},
     )
     half = 3 * diameter
     plane_v = np.array([[-half, -half, 0], [half, -half, 0], [half, half, 0], [-half, half, 0]], float)

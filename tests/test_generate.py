@@ -13,14 +13,13 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
-import rust_core
 import trimesh
 
+import rust_core
 from generator import bop_io
 from generator.config import load_config
 from generator.dataset_check import check_dataset
 from generator.generate import generate
-from generator.scene_outputs import quat_to_R
 
 REPO = Path(__file__).resolve().parents[1]
 TINY = REPO / "configs" / "ci_tiny.yaml"
@@ -140,7 +139,10 @@ def _files(root: Path, patterns) -> dict[str, bytes]:
     return out
 
 
-DETERMINISTIC = ["train_pbr/*/scene_camera.json", "train_pbr/*/scene_gt*.json", "train_pbr/*/mask*/*.png", "train_pbr/*/depth*/*", "models/*"]
+DETERMINISTIC = [
+    "train_pbr/*/scene_camera.json", "train_pbr/*/scene_gt*.json", "train_pbr/*/mask*/*.png",
+    "train_pbr/*/depth*/*", "train_pbr/*/stereo_meta.json", "models/*",
+]
 
 
 def test_same_seed_gives_the_same_dataset(dataset, tmp_path):

@@ -100,7 +100,9 @@ def detections(cams, points, normals, kps, poses, seed=0, pixels=60, outliers=0.
             w, h = np.ceil((uv.max(0) + 25 - [x0, y0]) / s).astype(int)
             a, b = np.meshgrid(np.arange(w), np.arange(h))
             u, v = x0 + (a + 0.5) * s - 0.5, y0 + (b + 0.5) * s - 0.5
-            hm = np.exp(-((u[None] - uv[:, 0, None, None]) ** 2 + (v[None] - uv[:, 1, None, None]) ** 2) / (2 * sigma_px**2))
+            hm = np.exp(
+                -((u[None] - uv[:, 0, None, None]) ** 2 + (v[None] - uv[:, 1, None, None]) ** 2) / (2 * sigma_px**2)
+            )
             pw = points @ Rg.T + tg
             vis = np.einsum("ij,ij->i", normals @ Rg.T, eye - pw) > 0
             pc = pw[vis] @ R.T + t
@@ -113,7 +115,14 @@ def detections(cams, points, normals, kps, poses, seed=0, pixels=60, outliers=0.
             bad = rng.random((n, len(kps))) < outliers
             votes[bad] = kc[-1] + (rng.random((bad.sum(), 3)) - 0.5) * 120
             dets.append(
-                {"view": vi, "heatmaps": hm, "crop": [x0, y0, s, s], "candidates": votes, "pixels": flat[sel], "points": pc[sel]}
+                {
+                    "view": vi,
+                    "heatmaps": hm,
+                    "crop": [x0, y0, s, s],
+                    "candidates": votes,
+                    "pixels": flat[sel],
+                    "points": pc[sel],
+                }
             )
     return dets
 
@@ -153,23 +162,33 @@ def test_project_points_inverts_depth_to_cloud(dtype):
     mask[10:20, 5:15] = True
     mask[0, 0] = True
     out = rust_core.depth_to_cloud(
-        depth.astype(dtype), cam["cam_K"].astype(dtype), cam["cam_R_w2c"].astype(dtype), cam["cam_t_w2c"].astype(dtype), mask=mask
+        depth.astype(dtype),
+        cam["cam_K"].astype(dtype),
+        cam["cam_R_w2c"].astype(dtype),
+        cam["cam_t_w2c"].astype(dtype),
+        mask=mask,
     )
     assert out["points"].shape == (100, 3) and out["pixels"].shape == (100,)
     assert 0 not in out["pixels"]
-    uv = rust_core.project_points(out["points"], cam["cam_K"], cam["cam_R_w2c"].astype(dtype), cam["cam_t_w2c"].astype(dtype))
+    uv = rust_core.project_points(
+        out["points"], cam["cam_K"], cam["cam_R_w2c"].astype(dtype), cam["cam_t_w2c"].astype(dtype)
+    )
     expected = np.stack([out["pixels"] % 64, out["pixels"] // 64], axis=1)
     tol = 1e-6 if dtype == np.float64 else 2e-2
     assert np.abs(uv - expected).max() < tol
     # A point behind the camera has no projection.
     behind = -cam["cam_R_w2c"].T @ cam["cam_t_w2c"] - 100 * cam["cam_R_w2c"][2]
-    assert np.isnan(rust_core.project_points(behind[None].astype(dtype), cam["cam_K"], cam["cam_R_w2c"], cam["cam_t_w2c"])).all()
+    assert np.isnan(
+        rust_core.project_points(behind[None].astype(dtype), cam["cam_K"], cam["cam_R_w2c"], cam["cam_t_w2c"])
+    ).all()
 
 
 def test_depth_to_cloud_rejects_mismatched_mask():
     cam = cameras(1, np.zeros(3))[0]
     with pytest.raises(ValueError):
-        rust_core.depth_to_cloud(np.ones((4, 4)), cam["cam_K"], cam["cam_R_w2c"], cam["cam_t_w2c"], mask=np.ones((3, 4)))
+        rust_core.depth_to_cloud(
+            np.ones((4, 4)), cam["cam_K"], cam["cam_R_w2c"], cam["cam_t_w2c"], mask=np.ones((3, 4))
+        )
 
 
 # --- Kabsch --------------------------------------------------------------------------------------
@@ -205,7 +224,10 @@ def test_icp_converges_from_a_small_perturbation(model, dtype):
     p, n, _ = model
     index = rust_core.ModelIndex(p.astype(dtype), n.astype(dtype))
     assert index.num_points == len(p) and index.bbox_diagonal > 100
-    Rg = rot([1, 1, 1], 2.2)
+    # The camera (origin, looking along +z) sees one face per model axis: the view direction
+    # (0.6, -0.7, 0.8) in the model frame goes to -z, so every translation is observable.
+    d = np.array([0.6, -0.7, 0.8]) / np.linalg.norm([0.6, -0.7, 0.8])
+    Rg = rot([0, 0, 1], 1.0) @ rot(np.cross(d, [0, 0, -1.0]), math.acos(-d[2]))
     tg = np.array([10.0, -5.0, 600.0])
     scene_p, scene_n = bracket(6000, seed=5)
     vis = (scene_n @ Rg.T)[:, 2] < -0.1
@@ -259,7 +281,9 @@ def test_association_and_uncertainty(model, dtype):
         assert u["u"].max() < 0.5
         off = rust_core.keypoint_uncertainty(cams_d, dets_d, g["detections"], true_kps + 5.0, np.arange(len(kps)))
         assert (off["u"] > u["u"] + 1.0).all()
-        allv = rust_core.keypoint_uncertainty(cams_d, dets_d, g["detections"], true_kps, np.arange(len(kps)), views="all")
+        allv = rust_core.keypoint_uncertainty(
+            cams_d, dets_d, g["detections"], true_kps, np.arange(len(kps)), views="all"
+        )
         assert (allv["n_views"] == 4).all()
 
 
@@ -274,7 +298,7 @@ def test_ransac_recovers_the_pose_deterministically(model, dtype):
     assert 1 <= len(hyps) <= 5
     best = hyps[0]
     assert np.linalg.norm(best["t"] - tg) <= 0.2 and rot_err_deg(best["R"], Rg) <= 0.5
-    again = rust_core.ransac_pose(cams, dets, list(range(8)), kps, seed=7)
+    again = rust_core.ransac_pose(cams, dets, list(range(8)), kps.astype(dtype), seed=7)
     assert np.array_equal(again[0]["R"], best["R"]) and again[0]["score"] == best["score"]
     # Only one view still gives a pose.
     one = rust_core.ransac_pose(cams, dets[:1], [0], kps)
@@ -348,11 +372,20 @@ def test_confidence_and_fit(dtype):
     correct = rng.random(300) < 0.6
     rmse = np.where(correct, 0.2, 0.3) + rng.random(300) * np.where(correct, 0.1, 2.0)
     fit = rust_core.fit_confidence(
-        (0.5 + 2 * rng.random(300)).astype(dtype), rmse.astype(dtype), np.full(300, 0.9, dtype), correct, target_precision=0.95
+        (0.5 + 2 * rng.random(300)).astype(dtype),
+        rmse.astype(dtype),
+        np.full(300, 0.9, dtype),
+        correct,
+        target_precision=0.95,
     )
     assert fit["achieved"] and fit["precision"] >= 0.95 and fit["recall"] > 0.8
     acc = rust_core.confidence(
-        (0.5 + 2 * rng.random(300)), rmse, np.full(300, 0.9), w_kp=fit["w_kp"], w_rmse=fit["w_rmse"], w_outlier=fit["w_outlier"]
+        (0.5 + 2 * rng.random(300)),
+        rmse,
+        np.full(300, 0.9),
+        w_kp=fit["w_kp"],
+        w_rmse=fit["w_rmse"],
+        w_outlier=fit["w_outlier"],
     )
     assert acc.shape == (300,)
     with pytest.raises(ValueError):
@@ -375,7 +408,7 @@ def test_symmetry_transforms_follow_bop_toolkit():
 def test_pose_errors_match_definitions(model, dtype):
     p, _, _ = model
     Rg, tg = gt_pose(0.5, [0, 0, 600])
-    e = rust_core.pose_errors(Rg.astype(dtype), (tg + [3, 4, 0]).astype(dtype), Rg, tg, p.astype(dtype))
+    e = rust_core.pose_errors(Rg.astype(dtype), (tg + np.array([3.0, 4.0, 0.0])).astype(dtype), Rg, tg, p.astype(dtype))
     tol = 1e-9 if dtype == np.float64 else 1e-3
     assert abs(e["add"] - 5) < tol and abs(e["te"] - 5) < tol and abs(e["mssd"] - 5) < tol
     assert e["adi"] <= e["add"] + 1e-9 and e["re"] < 0.05
@@ -401,7 +434,13 @@ def test_matching_evaluation_and_precision_recall(model, dtype):
     R_est = np.stack([R_gt[0], R_gt[0], R_gt[1]])
     t_est = np.stack([t_gt[0] + 1, t_gt[0] + 0.5, t_gt[1] + 50])
     ev = rust_core.evaluate_scene(
-        R_est.astype(dtype), t_est.astype(dtype), np.array([0.9, 0.8, 0.7], dtype), R_gt.astype(dtype), t_gt.astype(dtype), p, 102.0
+        R_est.astype(dtype),
+        t_est.astype(dtype),
+        np.array([0.9, 0.8, 0.7], dtype),
+        R_gt.astype(dtype),
+        t_gt.astype(dtype),
+        p,
+        102.0,
     )
     assert ev["errors"].shape == (3, 2) and ev["matches"].tolist() == [0, -1, -1]
     assert ev["tp"].tolist() == [True, False, False] and ev["n_correct"] == 1 and ev["correct_detection_rate"] == 0.5
