@@ -44,7 +44,7 @@ def main() -> int:
     ap.add_argument("--threads", type=int, default=os.cpu_count() or 1)
     args = ap.parse_args()
 
-    model_p, model_n = bracket(10000, seed=0)
+    model_p, model_n = bracket(13000, seed=0)  # ≈10k points
     d = np.array([0.6, -0.7, 0.8]) / np.linalg.norm([0.6, -0.7, 0.8])
     Rg = rot([0, 0, 1], 1.0) @ rot(np.cross(d, [0, 0, -1.0]), math.acos(-d[2]))
     tg = np.array([10.0, -5.0, 600.0])
@@ -82,45 +82,9 @@ def main() -> int:
         scene = scene + rng.normal(0, 0.1, scene.shape)
         n = len(scene)
 
-        res, ms = timed(
-            lambda scene=scene: index.icp(
-                scene,
-                R0,
-                t0,
-                max_iterations=args.iterations,
-                max_corr_dist=args.corr,
-                min_corr_dist=args.corr,
-                shrink=1.0,
-                kernel="l2",
-                eps_rotation=0.0,
-                eps_translation=0.0,
-            ),
-            args.repeats,
-        )
-        rows.append(("rust_core", n, res["iterations"], ms, add_error(res["R"], res["t"], Rg, tg, model_p)))
-        res_t, ms_t = timed(
-            lambda scene=scene: index.icp(
-                scene, R0, t0, max_iterations=args.iterations, max_corr_dist=args.corr, eps_rotation=0.0, eps_translation=0.0
-            ),
-            args.repeats,
-        )
-        rows.append(("rust_core tukey+shrink", n, res_t["iterations"], ms_t, add_error(res_t["R"], res_t["t"], Rg, tg, model_p)))
-
-        if o3d is not None:
-            src = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(scene))
-            est = o3d.pipelines.registration.TransformationEstimationPointToPlane()
-            crit = o3d.pipelines.registration.ICPConvergenceCriteria(
-                relative_fitness=0.0, relative_rmse=0.0, max_iteration=args.iterations
-            )
-            reg, ms_o = timed(
-                lambda src=src, est=est, crit=crit: o3d.pipelines.registration.registration_icp(
-                    src, o3d_target, args.corr, T0_w2m, est, crit
-                ),
-                args.repeats,
-            )
-            T = np.linalg.inv(reg.transformation)  # model -> world
-            rows.append(("open3d 0.20 p2plane", n, args.iterations, ms_o, add_error(T[:3, :3], T[:3, 3], Rg, tg, model_p)))
-
+        # small_gicp's Gauss-Newton stops by itself even with zero epsilons; the others then run
+        # exactly as many iterations, so all three do the same amount of work.
+        iters = args.iterations
         if small_gicp is not None:
             sg_src = small_gicp.PointCloud(scene)
             out, ms_s = timed(
@@ -139,7 +103,55 @@ def main() -> int:
                 args.repeats,
             )
             T = np.linalg.inv(out.T_target_source)
-            rows.append(("small_gicp PLANE_ICP", n, out.iterations, ms_s, add_error(T[:3, :3], T[:3, 3], Rg, tg, model_p)))
+            iters = out.iterations
+            sg_row = ("small_gicp PLANE_ICP", n, out.iterations, ms_s, add_error(T[:3, :3], T[:3, 3], Rg, tg, model_p))
+
+        res, ms = timed(
+            lambda scene=scene, iters=iters: index.icp(
+                scene,
+                R0,
+                t0,
+                max_iterations=iters,
+                max_corr_dist=args.corr,
+                min_corr_dist=args.corr,
+                shrink=1.0,
+                kernel="l2",
+                eps_rotation=0.0,
+                eps_translation=0.0,
+            ),
+            args.repeats,
+        )
+        rows.append(("rust_core", n, res["iterations"], ms, add_error(res["R"], res["t"], Rg, tg, model_p)))
+        res_t, ms_t = timed(
+            lambda scene=scene, iters=iters: index.icp(
+                scene, R0, t0, max_iterations=iters, max_corr_dist=args.corr, eps_rotation=0.0, eps_translation=0.0
+            ),
+            args.repeats,
+        )
+        rows.append(
+            ("rust_core tukey+shrink", n, res_t["iterations"], ms_t, add_error(res_t["R"], res_t["t"], Rg, tg, model_p))
+        )
+        res_d, ms_d = timed(lambda scene=scene: index.icp(scene, R0, t0, max_corr_dist=args.corr), args.repeats)
+        rows.append(
+            ("rust_core defaults", n, res_d["iterations"], ms_d, add_error(res_d["R"], res_d["t"], Rg, tg, model_p))
+        )
+
+        if o3d is not None:
+            src = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(scene))
+            est = o3d.pipelines.registration.TransformationEstimationPointToPlane()
+            crit = o3d.pipelines.registration.ICPConvergenceCriteria(
+                relative_fitness=0.0, relative_rmse=0.0, max_iteration=iters
+            )
+            reg, ms_o = timed(
+                lambda src=src, est=est, crit=crit: o3d.pipelines.registration.registration_icp(
+                    src, o3d_target, args.corr, T0_w2m, est, crit
+                ),
+                args.repeats,
+            )
+            T = np.linalg.inv(reg.transformation)  # model -> world
+            rows.append(("open3d 0.20 p2plane", n, iters, ms_o, add_error(T[:3, :3], T[:3, 3], Rg, tg, model_p)))
+        if small_gicp is not None:
+            rows.append(sg_row)
 
     print(f"\nmodel {len(model_p)} points, {args.threads} threads, corr {args.corr} mm, median of {args.repeats}")
     print(f"{'method':<24} {'points':>7} {'iters':>6} {'ms':>9} {'ADD mm':>9}")

@@ -390,9 +390,9 @@ pub fn read_models_info(path: &Path) -> Result<BTreeMap<u32, ModelInfo>> {
         }
         let mut symmetries_continuous = Vec::new();
         if let Some(list) = obj.get("symmetries_continuous") {
-            let arr = list.as_array().ok_or_else(|| {
-                ctx.err(&format!("{f}.symmetries_continuous"), "expected a list")
-            })?;
+            let arr = list
+                .as_array()
+                .ok_or_else(|| ctx.err(&format!("{f}.symmetries_continuous"), "expected a list"))?;
             for (i, s) in arr.iter().enumerate() {
                 let fld = format!("{f}.symmetries_continuous[{i}]");
                 let so = ctx.object(s, &fld)?;
@@ -589,7 +589,10 @@ pub fn write_scene_gt_info(path: &Path, info: &BTreeMap<u32, Vec<GtInfo>>) -> Re
 pub fn write_results_csv(path: &Path, rows: &[ResultRow]) -> Result<()> {
     let mut s = String::from("scene_id,im_id,obj_id,score,R,t,time\n");
     for r in rows {
-        let rs: Vec<String> = mat3_row_major(&r.r).iter().map(|x| format!("{x}")).collect();
+        let rs: Vec<String> = mat3_row_major(&r.r)
+            .iter()
+            .map(|x| format!("{x}"))
+            .collect();
         s.push_str(&format!(
             "{},{},{},{},{},{} {} {},{}\n",
             r.scene_id,
@@ -647,7 +650,11 @@ mod tests {
     fn wrong_array_length_names_the_field() {
         let d = tmp();
         let p = d.path().join("scene_camera.json");
-        fs::write(&p, r#"{"0": {"cam_K": [1, 0, 0, 0, 1, 0, 0, 0], "depth_scale": 1}}"#).unwrap();
+        fs::write(
+            &p,
+            r#"{"0": {"cam_K": [1, 0, 0, 0, 1, 0, 0, 0], "depth_scale": 1}}"#,
+        )
+        .unwrap();
         let e = read_scene_camera(&p).unwrap_err();
         assert_eq!(e.field.as_deref(), Some("0.cam_K"));
         assert!(e.msg.contains("expected 9 numbers, got 8"));

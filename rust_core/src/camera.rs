@@ -143,7 +143,12 @@ mod tests {
     pub(crate) fn test_camera(rng: &mut Rng) -> Camera {
         let k = Matrix3::new(600.0, 0.0, 320.0, 0.0, 610.0, 240.0, 0.0, 0.0, 1.0);
         let r = rng.rotation();
-        Camera::new(k, Pose::new(r, Vector3::new(5.0, -3.0, 700.0)), Some((640, 480))).unwrap()
+        Camera::new(
+            k,
+            Pose::new(r, Vector3::new(5.0, -3.0, 700.0)),
+            Some((640, 480)),
+        )
+        .unwrap()
     }
 
     #[test]

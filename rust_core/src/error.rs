@@ -39,7 +39,11 @@ impl CoreError {
             msg: msg.to_string(),
         }
     }
-    pub fn format(file: impl Into<String>, field: impl Into<String>, msg: impl fmt::Display) -> Self {
+    pub fn format(
+        file: impl Into<String>,
+        field: impl Into<String>,
+        msg: impl fmt::Display,
+    ) -> Self {
         let field = field.into();
         CoreError {
             kind: ErrorKind::Format,

@@ -68,7 +68,12 @@ impl Pose {
 /// Rotation angle of `R` in radians. atan2 of the skew and trace parts instead of acos of the
 /// trace alone: acos loses half the digits near 0 (1e-8 rad floor), atan2 does not.
 pub fn rotation_angle(r: &Matrix3<f64>) -> f64 {
-    let s = Vector3::new(r[(2, 1)] - r[(1, 2)], r[(0, 2)] - r[(2, 0)], r[(1, 0)] - r[(0, 1)]).norm();
+    let s = Vector3::new(
+        r[(2, 1)] - r[(1, 2)],
+        r[(0, 2)] - r[(2, 0)],
+        r[(1, 0)] - r[(0, 1)],
+    )
+    .norm();
     let c = r.trace() - 1.0;
     s.atan2(c)
 }
@@ -121,7 +126,9 @@ impl Rng {
     }
     /// A generator for stream `index` of `seed`, independent of other streams.
     pub fn stream(seed: u64, index: u64) -> Self {
-        Rng::new(seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ index.wrapping_add(0xD1B5_4A32_D192_ED03))
+        Rng::new(
+            seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ index.wrapping_add(0xD1B5_4A32_D192_ED03),
+        )
     }
     pub fn next_u64(&mut self) -> u64 {
         self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
@@ -146,7 +153,8 @@ impl Rng {
     }
     /// A uniformly distributed random rotation (from a uniform unit quaternion).
     pub fn rotation(&mut self) -> Matrix3<f64> {
-        let q = nalgebra::Quaternion::new(self.normal(), self.normal(), self.normal(), self.normal());
+        let q =
+            nalgebra::Quaternion::new(self.normal(), self.normal(), self.normal(), self.normal());
         let uq = nalgebra::UnitQuaternion::from_quaternion(q);
         *uq.to_rotation_matrix().matrix()
     }
@@ -154,13 +162,22 @@ impl Rng {
 
 /// Checks that a flat array has `n·3` finite values and returns it as points.
 pub fn points3(data: &[f64], field: &str) -> Result<Vec<Vector3<f64>>> {
-    if data.len() % 3 != 0 {
-        return Err(CoreError::input(field, format!("expected N×3 values, got {}", data.len())));
+    if !data.len().is_multiple_of(3) {
+        return Err(CoreError::input(
+            field,
+            format!("expected N×3 values, got {}", data.len()),
+        ));
     }
     if let Some(i) = data.iter().position(|v| !v.is_finite()) {
-        return Err(CoreError::input(field, format!("non-finite value at flat index {i}")));
+        return Err(CoreError::input(
+            field,
+            format!("non-finite value at flat index {i}"),
+        ));
     }
-    Ok(data.chunks_exact(3).map(|c| Vector3::new(c[0], c[1], c[2])).collect())
+    Ok(data
+        .chunks_exact(3)
+        .map(|c| Vector3::new(c[0], c[1], c[2]))
+        .collect())
 }
 
 /// Error unless every coordinate of every point is finite.

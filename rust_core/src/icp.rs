@@ -1,13 +1,15 @@
 //! Point-to-plane ICP of a scene cloud against a dense model sampling with normals.
 //!
 //! The model's kd-tree is built once in [`ModelIndex`] and reused by every call (and every
-//! hypothesis). Scene points are moved into the model frame each iteration, so the tree never
+//! hypothesis). Each iteration's nearest-neighbour search starts from the previous
+//! correspondence's distance as an upper bound ([`KdTree3::nearest_within`]), which prunes most of
+//! the tree once the alignment settles, and stays exact. Scene points are moved into the model frame each iteration, so the tree never
 //! changes. A Tukey biweight on the point-to-plane residual and a correspondence distance that
 //! shrinks as the alignment improves make the estimate robust to residual outliers.
 
 use crate::error::{CoreError, Result};
 use crate::geom::{check_finite, check_pose, exp_so3, Pose};
-use kiddo::{ImmutableKdTree, SquaredEuclidean};
+use crate::kdtree::KdTree3;
 use nalgebra::{Matrix6, Vector3, Vector6};
 use rayon::prelude::*;
 
@@ -15,7 +17,7 @@ use rayon::prelude::*;
 pub struct ModelIndex {
     points: Vec<Vector3<f64>>,
     normals: Vec<Vector3<f64>>,
-    tree: ImmutableKdTree<f64, 3>,
+    tree: KdTree3,
     /// Diagonal of the axis-aligned bounding box: a cheap upper bound on the diameter.
     bbox_diagonal: f64,
 }
@@ -36,7 +38,10 @@ impl ModelIndex {
             return Err(CoreError::input("points", "model has no points"));
         }
         if normals.len() != points.len() {
-            return Err(CoreError::input("normals", "one normal per model point required"));
+            return Err(CoreError::input(
+                "normals",
+                "one normal per model point required",
+            ));
         }
         if points.len() > u32::MAX as usize {
             return Err(CoreError::input("points", "too many points"));
@@ -52,8 +57,7 @@ impl ModelIndex {
             unit.push(n / l);
         }
         let arr: Vec<[f64; 3]> = points.iter().map(|p| [p.x, p.y, p.z]).collect();
-        let tree = ImmutableKdTree::new_from_slice(&arr)
-            .map_err(|e| CoreError::input("points", format!("kd-tree: {e}")))?;
+        let tree = KdTree3::new(&arr);
         let mut lo = points[0];
         let mut hi = points[0];
         for p in &points {
@@ -84,12 +88,16 @@ impl ModelIndex {
     /// Index and squared distance of the nearest model point (model frame).
     #[inline]
     pub fn nearest(&self, q: &Vector3<f64>) -> (usize, f64) {
-        let r = self
-            .tree
-            .query(&[q.x, q.y, q.z])
-            .nearest_one::<SquaredEuclidean<f64>>()
-            .execute();
-        (r.item as usize, r.distance)
+        // The tree is never empty (checked in `new`).
+        self.tree
+            .nearest(&[q.x, q.y, q.z])
+            .unwrap_or((0, f64::INFINITY))
+    }
+
+    /// The nearest model point if its squared distance is at most `bound2`.
+    #[inline]
+    pub fn nearest_within(&self, q: &Vector3<f64>, bound2: f64) -> Option<(usize, f64)> {
+        self.tree.nearest_within(&[q.x, q.y, q.z], bound2)
     }
 }
 
@@ -208,7 +216,10 @@ impl IcpParams {
             return Err(CoreError::input("min_inlier_fraction", "must be in [0, 1]"));
         }
         if self.min_corr_dist > self.max_corr_dist {
-            return Err(CoreError::input("min_corr_dist", "must be <= max_corr_dist"));
+            return Err(CoreError::input(
+                "min_corr_dist",
+                "must be <= max_corr_dist",
+            ));
         }
         Ok(())
     }
@@ -265,8 +276,64 @@ fn subsample(scene: &[Vector3<f64>], max_points: usize) -> Vec<Vector3<f64>> {
         .collect()
 }
 
+fn stats_world_to_model(
+    model: &ModelIndex,
+    pts: &[Vector3<f64>],
+    a: &Pose,
+    inlier_dist: f64,
+) -> (f64, f64) {
+    let il2 = inlier_dist * inlier_dist;
+    let (n_in, r2): (usize, f64) = pts
+        .par_chunks(CHUNK)
+        .map(|chunk| {
+            let mut n = 0usize;
+            let mut r2 = 0.0;
+            for s in chunk {
+                let q = a.apply(s);
+                let (j, d2) = model.nearest(&q);
+                if d2 <= il2 {
+                    let r = model.normals[j].dot(&(q - model.points[j]));
+                    n += 1;
+                    r2 += r * r;
+                }
+            }
+            (n, r2)
+        })
+        .collect::<Vec<_>>()
+        .into_iter()
+        .fold((0, 0.0), |x, y| (x.0 + y.0, x.1 + y.1));
+    let frac = if pts.is_empty() {
+        0.0
+    } else {
+        n_in as f64 / pts.len() as f64
+    };
+    let rmse = if n_in > 0 {
+        (r2 / n_in as f64).sqrt()
+    } else {
+        f64::INFINITY
+    };
+    (rmse, frac)
+}
+
+/// Inlier RMSE (point-to-plane, mm) and inlier fraction of `scene` (subsampled as ICP would) at
+/// the model-to-world `pose`, with ICP's `inlier_dist` and `max_points`.
+pub fn icp_stats(
+    model: &ModelIndex,
+    scene: &[Vector3<f64>],
+    pose: &Pose,
+    p: &IcpParams,
+) -> (f64, f64) {
+    let pts = subsample(scene, p.max_points);
+    stats_world_to_model(model, &pts, &pose.inverse(), p.inlier_dist)
+}
+
 /// Aligns `model` to the world-frame `scene` starting from the model-to-world pose `init`.
-pub fn icp(model: &ModelIndex, scene: &[Vector3<f64>], init: &Pose, p: &IcpParams) -> Result<IcpResult> {
+pub fn icp(
+    model: &ModelIndex,
+    scene: &[Vector3<f64>],
+    init: &Pose,
+    p: &IcpParams,
+) -> Result<IcpResult> {
     p.validate()?;
     check_pose(init, "init")?;
     if scene.is_empty() {
@@ -279,20 +346,29 @@ pub fn icp(model: &ModelIndex, scene: &[Vector3<f64>], init: &Pose, p: &IcpParam
     let mut dmax = p.max_corr_dist;
     let mut converged = false;
     let mut iterations = 0;
+    let mut prev = vec![u32::MAX; pts.len()];
     while iterations < p.max_iterations {
         iterations += 1;
         let c = p.kernel_scale * dmax;
         let d2max = dmax * dmax;
         let parts: Vec<Acc> = pts
             .par_chunks(CHUNK)
-            .map(|chunk| {
+            .zip(prev.par_chunks_mut(CHUNK))
+            .map(|(chunk, prev)| {
                 let mut acc = Acc::default();
-                for s in chunk {
+                for (s, pj) in chunk.iter().zip(prev.iter_mut()) {
                     let q = a.apply(s);
-                    let (j, d2) = model.nearest(&q);
-                    if d2 > d2max {
+                    // The last match, moved by the update, bounds the nearest distance.
+                    let bound = match *pj {
+                        u32::MAX => d2max,
+                        j => ((q - model.points[j as usize]).norm_squared() * (1.0 + 1e-9) + 1e-12)
+                            .min(d2max),
+                    };
+                    let Some((j, _)) = model.nearest_within(&q, bound) else {
+                        *pj = u32::MAX;
                         continue;
-                    }
+                    };
+                    *pj = j as u32;
                     let n = model.normals[j];
                     let r = n.dot(&(q - model.points[j]));
                     let w = p.kernel.weight(r, c);
@@ -349,7 +425,10 @@ pub fn icp(model: &ModelIndex, scene: &[Vector3<f64>], init: &Pose, p: &IcpParam
         let delta = Pose::new(exp_so3(&w), v);
         a = delta.compose(&a);
         let rms = (acc.d2 / acc.n as f64).sqrt();
-        let next = (dmax * p.shrink).max(3.0 * rms).min(dmax).max(p.min_corr_dist);
+        let next = (dmax * p.shrink)
+            .max(3.0 * rms)
+            .min(dmax)
+            .max(p.min_corr_dist);
         let settled = next >= dmax * 0.999;
         dmax = next;
         if settled && w.norm() < p.eps_rotation && v.norm() < p.eps_translation {
@@ -359,29 +438,8 @@ pub fn icp(model: &ModelIndex, scene: &[Vector3<f64>], init: &Pose, p: &IcpParam
     }
     // Final statistics at the fixed inlier distance, so that a wrong basin cannot hide behind a
     // correspondence distance that stayed large.
-    let il2 = p.inlier_dist * p.inlier_dist;
-    let (n_in, r2): (usize, f64) = pts
-        .par_chunks(CHUNK)
-        .map(|chunk| {
-            let mut n = 0usize;
-            let mut r2 = 0.0;
-            for s in chunk {
-                let q = a.apply(s);
-                let (j, d2) = model.nearest(&q);
-                if d2 <= il2 {
-                    let r = model.normals[j].dot(&(q - model.points[j]));
-                    n += 1;
-                    r2 += r * r;
-                }
-            }
-            (n, r2)
-        })
-        .collect::<Vec<_>>()
-        .into_iter()
-        .fold((0, 0.0), |x, y| (x.0 + y.0, x.1 + y.1));
-    let inlier_fraction = n_in as f64 / pts.len() as f64;
-    let rmse = if n_in > 0 { (r2 / n_in as f64).sqrt() } else { f64::INFINITY };
     let pose = a.inverse();
+    let (rmse, inlier_fraction) = stats_world_to_model(model, &pts, &a, p.inlier_dist);
     let success = converged && inlier_fraction >= p.min_inlier_fraction && pose.is_finite();
     Ok(IcpResult {
         pose,
@@ -423,8 +481,10 @@ pub(crate) mod tests {
                         for j in 0..n2 {
                             let mut p = Vector3::zeros();
                             p[axis] = if side == 0 { lo[axis] } else { hi[axis] };
-                            p[a1] = lo[a1] + (i as f64 + rng.uniform()) * (hi[a1] - lo[a1]) / n1 as f64;
-                            p[a2] = lo[a2] + (j as f64 + rng.uniform()) * (hi[a2] - lo[a2]) / n2 as f64;
+                            p[a1] =
+                                lo[a1] + (i as f64 + rng.uniform()) * (hi[a1] - lo[a1]) / n1 as f64;
+                            p[a2] =
+                                lo[a2] + (j as f64 + rng.uniform()) * (hi[a2] - lo[a2]) / n2 as f64;
                             // Faces shared with another box (touching) are interior.
                             let mut probe = p;
                             probe[axis] += if side == 0 { -0.01 } else { 0.01 };
@@ -497,7 +557,7 @@ pub(crate) mod tests {
             max_iterations: 60,
             ..IcpParams::default()
         };
-        for trial in 0..8 {
+        for trial in 0..16 {
             let gt = gt_pose(&mut rng);
             let scene = scene_of(&mut rng, &gt, 2.0);
             let init = perturb(&mut rng, &gt, 10.0, 0.1 * d);
@@ -506,7 +566,10 @@ pub(crate) mod tests {
             let err = add(&res.pose, &gt, m.points()).unwrap();
             assert!(res.success && res.converged, "trial {trial}: {res:?}");
             assert!(err < 0.05, "trial {trial}: ADD {err}");
-            assert!(res.inlier_fraction > 0.95 && res.rmse < 0.1, "trial {trial}: {res:?}");
+            assert!(
+                res.inlier_fraction > 0.95 && res.rmse < 0.1,
+                "trial {trial}: {res:?}"
+            );
         }
     }
 
@@ -536,7 +599,10 @@ pub(crate) mod tests {
             }
         }
         assert!(wrong_successes.is_empty(), "{wrong_successes:?}");
-        assert!(failures >= trials / 2, "only {failures} of {trials} far starts failed");
+        assert!(
+            failures >= trials / 2,
+            "only {failures} of {trials} far starts failed"
+        );
     }
 
     #[test]
@@ -577,7 +643,13 @@ pub(crate) mod tests {
         let m = model(&mut rng);
         let id = Pose::identity();
         assert!(icp(&m, &[], &id, &IcpParams::default()).is_err());
-        assert!(icp(&m, &[Vector3::new(f64::NAN, 0.0, 0.0)], &id, &IcpParams::default()).is_err());
+        assert!(icp(
+            &m,
+            &[Vector3::new(f64::NAN, 0.0, 0.0)],
+            &id,
+            &IcpParams::default()
+        )
+        .is_err());
         let bad = IcpParams {
             min_corr_dist: -1.0,
             ..IcpParams::default()

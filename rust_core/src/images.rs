@@ -58,7 +58,10 @@ pub fn read_png_u8(path: &Path) -> Result<Plane<u8>> {
         other => Err(CoreError::format(
             path.display().to_string(),
             "",
-            format!("expected an 8-bit single-channel PNG, got {:?}", other.color()),
+            format!(
+                "expected an 8-bit single-channel PNG, got {:?}",
+                other.color()
+            ),
         )),
     }
 }
@@ -73,7 +76,10 @@ pub fn read_png_u16(path: &Path) -> Result<Plane<u16>> {
         other => Err(CoreError::format(
             path.display().to_string(),
             "",
-            format!("expected a 16-bit single-channel PNG, got {:?}", other.color()),
+            format!(
+                "expected a 16-bit single-channel PNG, got {:?}",
+                other.color()
+            ),
         )),
     }
 }

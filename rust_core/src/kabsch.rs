@@ -16,7 +16,11 @@ pub fn kabsch(src: &[Vector3<f64>], dst: &[Vector3<f64>], weights: Option<&[f64]
     if src.len() != dst.len() {
         return Err(CoreError::input(
             "dst",
-            format!("{} source points but {} destination points", src.len(), dst.len()),
+            format!(
+                "{} source points but {} destination points",
+                src.len(),
+                dst.len()
+            ),
         ));
     }
     if src.len() < 3 {
@@ -24,10 +28,16 @@ pub fn kabsch(src: &[Vector3<f64>], dst: &[Vector3<f64>], weights: Option<&[f64]
     }
     if let Some(w) = weights {
         if w.len() != src.len() {
-            return Err(CoreError::input("weights", "one weight per point pair required"));
+            return Err(CoreError::input(
+                "weights",
+                "one weight per point pair required",
+            ));
         }
         if w.iter().any(|v| !v.is_finite() || *v < 0.0) {
-            return Err(CoreError::input("weights", "weights must be finite and >= 0"));
+            return Err(CoreError::input(
+                "weights",
+                "weights must be finite and >= 0",
+            ));
         }
     }
     let w_at = |i: usize| weights.map_or(1.0, |w| w[i]);
@@ -40,7 +50,7 @@ pub fn kabsch(src: &[Vector3<f64>], dst: &[Vector3<f64>], weights: Option<&[f64]
         cs += src[i] * w;
         cd += dst[i] * w;
     }
-    if !(wsum > 0.0) {
+    if wsum.is_nan() || wsum <= 0.0 {
         return Err(CoreError::input("weights", "total weight is zero"));
     }
     if !(cs.iter().chain(cd.iter()).all(|v| v.is_finite())) {
@@ -59,19 +69,25 @@ pub fn kabsch(src: &[Vector3<f64>], dst: &[Vector3<f64>], weights: Option<&[f64]
     };
     let mut sv = svd.singular_values;
     sv.as_mut_slice().sort_by(|a, b| b.total_cmp(a));
-    if !(sv[0] > 0.0) || sv[1] < DEGENERATE * sv[0] {
-        return Err(CoreError::input("src", "points are collinear or coincident"));
+    if sv[0].is_nan() || sv[0] <= 0.0 || sv[1] < DEGENERATE * sv[0] {
+        return Err(CoreError::input(
+            "src",
+            "points are collinear or coincident",
+        ));
     }
     // Reflection guard: flip the axis of the smallest singular value if det < 0.
     let v = vt.transpose();
     let mut d = Matrix3::identity();
     if (v * u.transpose()).determinant() < 0.0 {
         // nalgebra does not sort singular values; find the smallest one's column.
-        let (imin, _) = svd
-            .singular_values
-            .iter()
-            .enumerate()
-            .fold((0, f64::INFINITY), |acc, (i, &s)| if s < acc.1 { (i, s) } else { acc });
+        let (imin, _) =
+            svd.singular_values
+                .iter()
+                .enumerate()
+                .fold(
+                    (0, f64::INFINITY),
+                    |acc, (i, &s)| if s < acc.1 { (i, s) } else { acc },
+                );
         d[(imin, imin)] = -1.0;
     }
     let r = v * d * u.transpose();

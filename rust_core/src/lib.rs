@@ -8,12 +8,15 @@ pub mod geom;
 pub mod icp;
 pub mod images;
 pub mod kabsch;
+pub mod kdtree;
 pub mod metrics;
 pub mod pipeline;
 pub mod ransac;
 pub mod raster;
 pub mod scene;
 pub mod score;
+#[cfg(test)]
+mod synth;
 
 #[cfg(feature = "python")]
 mod py;

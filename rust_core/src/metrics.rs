@@ -25,18 +25,27 @@ pub fn symmetry_transforms(
     let mut disc = vec![Pose::identity()];
     for m in discrete {
         if !m.iter().all(|v| v.is_finite()) {
-            return Err(CoreError::input("symmetries_discrete", "non-finite transform"));
+            return Err(CoreError::input(
+                "symmetries_discrete",
+                "non-finite transform",
+            ));
         }
         disc.push(Pose::from_matrix4(m));
     }
     let mut cont = Vec::new();
     for s in continuous {
         if !(s.axis.iter().chain(s.offset.iter()).all(|v| v.is_finite())) || s.axis.norm() < 1e-12 {
-            return Err(CoreError::input("symmetries_continuous", "axis must be finite and non-zero"));
+            return Err(CoreError::input(
+                "symmetries_continuous",
+                "axis must be finite and non-zero",
+            ));
         }
         let steps = (std::f64::consts::PI / max_sym_disc_step).ceil() as usize;
         if steps > 100_000 {
-            return Err(CoreError::input("max_sym_disc_step", "too small (over 100000 steps)"));
+            return Err(CoreError::input(
+                "max_sym_disc_step",
+                "too small (over 100000 steps)",
+            ));
         }
         let step = std::f64::consts::TAU / steps as f64;
         for i in 0..steps {
@@ -66,7 +75,10 @@ fn check_pts(pts: &[Vector3<f64>]) -> Result<()> {
 /// ADD: mean distance between model points under the two poses.
 pub fn add(est: &Pose, gt: &Pose, pts: &[Vector3<f64>]) -> Result<f64> {
     check_pts(pts)?;
-    let s: f64 = pts.iter().map(|p| (est.apply(p) - gt.apply(p)).norm()).sum();
+    let s: f64 = pts
+        .iter()
+        .map(|p| (est.apply(p) - gt.apply(p)).norm())
+        .sum();
     Ok(s / pts.len() as f64)
 }
 
@@ -148,7 +160,10 @@ impl std::str::FromStr for ErrorType {
             "add" => Ok(ErrorType::Add),
             "adi" | "add-s" | "adds" => Ok(ErrorType::Adi),
             "mssd" => Ok(ErrorType::Mssd),
-            _ => Err(CoreError::input("error_type", format!("unknown error type '{s}'"))),
+            _ => Err(CoreError::input(
+                "error_type",
+                format!("unknown error type '{s}'"),
+            )),
         }
     }
 }
@@ -178,12 +193,19 @@ pub fn match_poses(
     thresholds: &[f64],
 ) -> Result<Vec<Option<usize>>> {
     if errors.len() != scores.len() {
-        return Err(CoreError::input("errors", "one row of errors per estimate required"));
+        return Err(CoreError::input(
+            "errors",
+            "one row of errors per estimate required",
+        ));
     }
     if let Some(i) = errors.iter().position(|row| row.len() != thresholds.len()) {
         return Err(CoreError::input(
             "errors",
-            format!("row {i} has {} entries, expected one per ground truth ({})", errors[i].len(), thresholds.len()),
+            format!(
+                "row {i} has {} entries, expected one per ground truth ({})",
+                errors[i].len(),
+                thresholds.len()
+            ),
         ));
     }
     if scores.iter().any(|s| s.is_nan()) {
@@ -197,7 +219,7 @@ pub fn match_poses(
         let mut best: Option<(usize, f64)> = None;
         for (g, (&err, &th)) in errors[e].iter().zip(thresholds).enumerate() {
             // NaN errors compare false and are never matched.
-            if taken[g] || !(err < th) {
+            if taken[g] || err.is_nan() || err >= th {
                 continue;
             }
             if best.is_none_or(|(_, b)| err < b) {
@@ -236,7 +258,10 @@ pub fn precision_recall(scores: &[f64], tp: &[bool], n_gt: usize) -> Result<PrCu
     }
     let n_tp = tp.iter().filter(|&&t| t).count();
     if n_tp > n_gt {
-        return Err(CoreError::input("n_gt", "more true positives than ground truths"));
+        return Err(CoreError::input(
+            "n_gt",
+            "more true positives than ground truths",
+        ));
     }
     let mut order: Vec<usize> = (0..scores.len()).collect();
     order.sort_by(|&a, &b| scores[b].total_cmp(&scores[a]));
@@ -252,7 +277,11 @@ pub fn precision_recall(scores: &[f64], tp: &[bool], n_gt: usize) -> Result<PrCu
         }
         th.push(s);
         p.push(ntp as f64 / n as f64);
-        r.push(if n_gt == 0 { 0.0 } else { ntp as f64 / n_gt as f64 });
+        r.push(if n_gt == 0 {
+            0.0
+        } else {
+            ntp as f64 / n_gt as f64
+        });
     }
     let mut ap = 0.0;
     let mut envelope = 0.0f64;
@@ -282,7 +311,13 @@ mod tests {
 
     fn cloud(rng: &mut Rng, n: usize) -> Vec<Vector3<f64>> {
         (0..n)
-            .map(|_| Vector3::new(rng.normal() * 30.0, rng.normal() * 20.0, rng.normal() * 10.0))
+            .map(|_| {
+                Vector3::new(
+                    rng.normal() * 30.0,
+                    rng.normal() * 20.0,
+                    rng.normal() * 10.0,
+                )
+            })
             .collect()
     }
 
@@ -305,7 +340,10 @@ mod tests {
         // A box sampled symmetrically about its z axis: 180° about z is a symmetry.
         let mut rng = Rng::new(2);
         let half = cloud(&mut rng, 300);
-        let flip = Pose::new(crate::geom::axis_angle(&Vector3::z(), std::f64::consts::PI), Vector3::zeros());
+        let flip = Pose::new(
+            crate::geom::axis_angle(&Vector3::z(), std::f64::consts::PI),
+            Vector3::zeros(),
+        );
         let pts: Vec<_> = half.iter().flat_map(|p| [*p, flip.apply(p)]).collect();
         let gt = Pose::new(rng.rotation(), Vector3::new(10.0, 0.0, 400.0));
         let est = gt.compose(&flip);
@@ -325,14 +363,17 @@ mod tests {
             axis: Vector3::z(),
             offset: Vector3::new(1.0, 2.0, 0.0),
         };
-        let syms = symmetry_transforms(&[], &[s.clone()], 0.01).unwrap();
+        let syms = symmetry_transforms(&[], std::slice::from_ref(&s), 0.01).unwrap();
         assert_eq!(syms.len(), 315); // ceil(π / 0.01)
         assert!((syms[0].r - Matrix3::identity()).abs().max() < 1e-12);
         // Every transform keeps the axis point fixed.
         for p in &syms {
             assert!((p.apply(&s.offset) - s.offset).norm() < 1e-9);
         }
-        let flip = Pose::new(crate::geom::axis_angle(&Vector3::x(), std::f64::consts::PI), Vector3::zeros());
+        let flip = Pose::new(
+            crate::geom::axis_angle(&Vector3::x(), std::f64::consts::PI),
+            Vector3::zeros(),
+        );
         let both = symmetry_transforms(&[flip.to_matrix4()], &[s], 0.01).unwrap();
         assert_eq!(both.len(), 630);
         assert!(symmetry_transforms(&[], &[], 0.0).is_err());

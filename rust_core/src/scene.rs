@@ -78,7 +78,10 @@ pub fn load_scene(dir: &Path) -> Result<Scene> {
 impl Scene {
     fn camera(&self, im_id: u32) -> Result<&SceneCamera> {
         self.cameras.get(&im_id).ok_or_else(|| {
-            CoreError::input("im_id", format!("image {im_id} not in {}", self.dir.display()))
+            CoreError::input(
+                "im_id",
+                format!("image {im_id} not in {}", self.dir.display()),
+            )
         })
     }
 

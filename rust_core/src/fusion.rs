@@ -1,0 +1,703 @@
+//! Multi-view fusion: keypoint candidates of every view moved to the world frame, detections of
+//! the same object grouped across views, and the keypoint uncertainty
+//! `U_k(p) = Σ_i −ln(max(h_{i,k}(π_i(p)), ε))` evaluated over an object's views.
+//!
+//! Heatmap crops: a detection's K heatmaps (h × w cells) cover an image crop given by
+//! [`CropBox`] `(x0, y0, sx, sy)`: `(x0, y0)` is the top-left image pixel of the crop and
+//! `(sx, sy)` the image pixels per heatmap cell. With pixel centres at integer coordinates (OpenCV),
+//! the centre of cell `(a, b)` is the image point
+//! `u = x0 + (a + 0.5)·sx − 0.5`, `v = y0 + (b + 0.5)·sy − 0.5`
+//! (the convention of `cv2.resize` / `align_corners=False`), hence
+//! `a = (u + 0.5 − x0)/sx − 0.5`. Lookup is bilinear between cell centres; a point inside the
+//! crop but within half a cell of its border takes the border cells' value; a point outside the
+//! crop (or behind the camera) gets probability ε.
+
+use crate::camera::Camera;
+use crate::error::{CoreError, Result};
+use nalgebra::Vector3;
+
+/// Image-to-heatmap mapping of a detection crop (see the module docs).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CropBox {
+    pub x0: f64,
+    pub y0: f64,
+    pub sx: f64,
+    pub sy: f64,
+}
+
+/// The K keypoint probability maps of one detection, row-major `[k][row][col]`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Heatmaps {
+    pub k: usize,
+    pub h: usize,
+    pub w: usize,
+    pub data: Vec<f32>,
+    pub crop: CropBox,
+}
+
+impl Heatmaps {
+    pub fn new(k: usize, h: usize, w: usize, data: Vec<f32>, crop: CropBox) -> Result<Self> {
+        if k == 0 || h == 0 || w == 0 {
+            return Err(CoreError::input(
+                "heatmaps",
+                "shape (K, h, w) must be non-empty",
+            ));
+        }
+        if data.len() != k * h * w {
+            return Err(CoreError::input(
+                "heatmaps",
+                "data length does not match (K, h, w)",
+            ));
+        }
+        if data.iter().any(|v| v.is_nan()) {
+            return Err(CoreError::input("heatmaps", "NaN probability"));
+        }
+        let c = crop;
+        if !(c.x0.is_finite()
+            && c.y0.is_finite()
+            && c.sx > 0.0
+            && c.sy > 0.0
+            && c.sx.is_finite()
+            && c.sy.is_finite())
+        {
+            return Err(CoreError::input(
+                "crop",
+                "crop must be finite with positive scales",
+            ));
+        }
+        Ok(Heatmaps {
+            k,
+            h,
+            w,
+            data,
+            crop,
+        })
+    }
+
+    /// Bilinear probability of keypoint `k` at image pixel (u, v); `None` outside the crop.
+    #[inline]
+    pub fn sample(&self, k: usize, u: f64, v: f64) -> Option<f64> {
+        let a = (u + 0.5 - self.crop.x0) / self.crop.sx - 0.5;
+        let b = (v + 0.5 - self.crop.y0) / self.crop.sy - 0.5;
+        self.sample_cell(k, a, b)
+    }
+
+    /// Bilinear probability at heatmap cell coordinates (a, b) (cell centres at integers).
+    #[inline]
+    pub fn sample_cell(&self, k: usize, a: f64, b: f64) -> Option<f64> {
+        if k >= self.k {
+            return None;
+        }
+        let (wf, hf) = (self.w as f64, self.h as f64);
+        if !(a >= -0.5 && a <= wf - 0.5 && b >= -0.5 && b <= hf - 0.5) {
+            return None;
+        }
+        let a = a.clamp(0.0, wf - 1.0);
+        let b = b.clamp(0.0, hf - 1.0);
+        let (a0, b0) = (a as usize, b as usize);
+        let (a1, b1) = ((a0 + 1).min(self.w - 1), (b0 + 1).min(self.h - 1));
+        let (fa, fb) = (a - a0 as f64, b - b0 as f64);
+        let base = k * self.h * self.w;
+        let row0 = &self.data[base + b0 * self.w..base + (b0 + 1) * self.w];
+        let row1 = &self.data[base + b1 * self.w..base + (b1 + 1) * self.w];
+        let top = row0[a0] as f64 * (1.0 - fa) + row0[a1] as f64 * fa;
+        let bot = row1[a0] as f64 * (1.0 - fa) + row1[a1] as f64 * fa;
+        Some(top * (1.0 - fb) + bot * fb)
+    }
+
+    /// The projective map world point → heatmap cell coordinates through `cam`:
+    /// `diag(1/sx, 1/sy, 1)·[offsets]·K·[R|t]` as a 3×4 matrix (rows).
+    fn cell_projection(&self, cam: &Camera) -> [[f64; 4]; 3] {
+        let (isx, isy) = (1.0 / self.crop.sx, 1.0 / self.crop.sy);
+        let (ox, oy) = (
+            (0.5 - self.crop.x0) * isx - 0.5,
+            (0.5 - self.crop.y0) * isy - 0.5,
+        );
+        let k = cam.k;
+        let (r, t) = (cam.w2c.r, cam.w2c.t);
+        let mut kp = [[0.0; 4]; 3];
+        for i in 0..3 {
+            for j in 0..3 {
+                kp[i][j] = (0..3).map(|m| k[(i, m)] * r[(m, j)]).sum();
+            }
+            kp[i][3] = (0..3).map(|m| k[(i, m)] * t[m]).sum();
+        }
+        let mut out = [[0.0; 4]; 3];
+        for j in 0..4 {
+            out[0][j] = isx * kp[0][j] + ox * kp[2][j];
+            out[1][j] = isy * kp[1][j] + oy * kp[2][j];
+            out[2][j] = kp[2][j];
+        }
+        out
+    }
+}
+
+/// One keypoint vote: keypoint index, its 3D position in the camera frame, the flat index
+/// (`row·width + col`) of the pixel that cast it and that pixel's measured 3D point (camera frame).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Candidate {
+    pub kp: usize,
+    pub p: Vector3<f64>,
+    pub pixel: u32,
+    pub src: Vector3<f64>,
+}
+
+/// A detection of one object in one view.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Detection {
+    pub view: usize,
+    pub heatmaps: Heatmaps,
+    pub candidates: Vec<Candidate>,
+}
+
+/// A candidate moved into the world frame.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct WorldCandidate {
+    pub det: usize,
+    pub kp: usize,
+    pub p: Vector3<f64>,
+    pub pixel: u32,
+    pub src: Vector3<f64>,
+}
+
+/// Checks detections against the cameras and moves every candidate to the world frame.
+/// Returns, per detection, its world candidates. All detections must have the same K.
+pub fn to_world(cams: &[Camera], dets: &[Detection]) -> Result<Vec<Vec<WorldCandidate>>> {
+    let k = dets.first().map(|d| d.heatmaps.k);
+    let mut out = Vec::with_capacity(dets.len());
+    for (i, d) in dets.iter().enumerate() {
+        let cam = cams.get(d.view).ok_or_else(|| {
+            CoreError::input(
+                format!("detections[{i}].view"),
+                format!("view {} but {} cameras", d.view, cams.len()),
+            )
+        })?;
+        if Some(d.heatmaps.k) != k {
+            return Err(CoreError::input(
+                format!("detections[{i}].heatmaps"),
+                "all detections need the same K",
+            ));
+        }
+        let mut wc = Vec::with_capacity(d.candidates.len());
+        for (j, c) in d.candidates.iter().enumerate() {
+            if c.kp >= d.heatmaps.k {
+                return Err(CoreError::input(
+                    format!("detections[{i}].kp_index"),
+                    format!(
+                        "candidate {j} has keypoint {} but K = {}",
+                        c.kp, d.heatmaps.k
+                    ),
+                ));
+            }
+            if !(c.p.iter().chain(c.src.iter()).all(|v| v.is_finite())) {
+                return Err(CoreError::input(
+                    format!("detections[{i}].candidates"),
+                    format!("candidate {j} is not finite"),
+                ));
+            }
+            wc.push(WorldCandidate {
+                det: i,
+                kp: c.kp,
+                p: cam.to_world(&c.p),
+                pixel: c.pixel,
+                src: cam.to_world(&c.src),
+            });
+        }
+        out.push(wc);
+    }
+    Ok(out)
+}
+
+/// Robust centre of a set of votes: the coordinate-wise median, then a few mean-shift steps
+/// (mean of the votes within `radius`), which keeps the mode rather than the mean when a third of
+/// the votes are outliers.
+pub fn robust_centre(votes: &[Vector3<f64>], radius: f64) -> Option<Vector3<f64>> {
+    if votes.is_empty() {
+        return None;
+    }
+    let median = |axis: usize| {
+        let mut v: Vec<f64> = votes.iter().map(|p| p[axis]).collect();
+        let mid = v.len() / 2;
+        let (_, m, _) = v.select_nth_unstable_by(mid, f64::total_cmp);
+        *m
+    };
+    let mut c = Vector3::new(median(0), median(1), median(2));
+    let r2 = radius * radius;
+    for _ in 0..5 {
+        let (mut s, mut n) = (Vector3::zeros(), 0usize);
+        for p in votes {
+            if (p - c).norm_squared() <= r2 {
+                s += p;
+                n += 1;
+            }
+        }
+        if n == 0 {
+            break;
+        }
+        let next = s / n as f64;
+        let moved = (next - c).norm();
+        c = next;
+        if moved < 1e-6 * radius {
+            break;
+        }
+    }
+    Some(c)
+}
+
+/// Detections grouped as one object.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Group {
+    /// Detection indices, at most one per view.
+    pub detections: Vec<usize>,
+    /// World position of the object's centre keypoint (vote-weighted over the detections);
+    /// `None` when no detection had centre votes.
+    pub centre: Option<Vector3<f64>>,
+}
+
+/// Groups detections of the same object across views by their centre keypoint (index K−1).
+///
+/// Each detection's centre is the robust centre of its centre-keypoint votes in the world frame.
+/// Detections are taken in decreasing number of centre votes; each joins the nearest group whose
+/// centre is within `radius` (mm) and which has no detection from the same view yet (one object
+/// appears at most once per view), else it starts a group. The paper uses 2 mm; that assumes very
+/// accurate single-view centres, so callers should pick ≈ 3× their single-view centre error and
+/// below the smallest distance between two object centres (about the object's thinnest size).
+pub fn associate(
+    dets: &[Detection],
+    world: &[Vec<WorldCandidate>],
+    radius: f64,
+) -> Result<Vec<Group>> {
+    if !(radius > 0.0 && radius.is_finite()) {
+        return Err(CoreError::input(
+            "assoc_radius",
+            "must be a finite number > 0",
+        ));
+    }
+    if world.len() != dets.len() {
+        return Err(CoreError::input(
+            "detections",
+            "world candidates do not match detections",
+        ));
+    }
+    let mut centres: Vec<(usize, Option<Vector3<f64>>, usize)> = Vec::with_capacity(dets.len());
+    for (i, wc) in world.iter().enumerate() {
+        let kc = dets[i].heatmaps.k - 1;
+        let votes: Vec<Vector3<f64>> = wc.iter().filter(|c| c.kp == kc).map(|c| c.p).collect();
+        centres.push((i, robust_centre(&votes, radius), votes.len()));
+    }
+    // More votes first: a well-seen detection anchors its group. Ties keep input order.
+    centres.sort_by(|a, b| b.2.cmp(&a.2).then(a.0.cmp(&b.0)));
+    let mut groups: Vec<(Group, Vector3<f64>, f64)> = Vec::new();
+    for (i, c, n) in centres {
+        let view = dets[i].view;
+        let Some(c) = c else {
+            groups.push((
+                Group {
+                    detections: vec![i],
+                    centre: None,
+                },
+                Vector3::zeros(),
+                0.0,
+            ));
+            continue;
+        };
+        let mut best: Option<(usize, f64)> = None;
+        for (gi, (g, gc, gw)) in groups.iter().enumerate() {
+            if *gw == 0.0 || g.detections.iter().any(|&d| dets[d].view == view) {
+                continue;
+            }
+            let dist = (gc - c).norm();
+            if dist < radius && best.is_none_or(|(_, b)| dist < b) {
+                best = Some((gi, dist));
+            }
+        }
+        let w = n as f64;
+        match best {
+            Some((gi, _)) => {
+                let (g, gc, gw) = &mut groups[gi];
+                g.detections.push(i);
+                *gc = (*gc * *gw + c * w) / (*gw + w);
+                *gw += w;
+                g.centre = Some(*gc);
+            }
+            None => groups.push((
+                Group {
+                    detections: vec![i],
+                    centre: Some(c),
+                },
+                c,
+                w,
+            )),
+        }
+    }
+    Ok(groups
+        .into_iter()
+        .map(|(mut g, _, _)| {
+            g.detections.sort_unstable();
+            g
+        })
+        .collect())
+}
+
+/// Which views contribute to an object's uncertainty.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ViewMode {
+    /// Only the object's own detections (one heatmap per view where it was detected). A view that
+    /// missed the object adds nothing, so U stays a clean sum over evidence for this object; a
+    /// point outside a detection's crop gets −ln ε from that view. Default.
+    Detected,
+    /// Every view whose image contains the point: the maximum over that view's detection
+    /// heatmaps (−ln ε if none covers the point). More evidence and tolerant of association
+    /// misses, but a view where the object is occluded or undetected penalises it with −ln ε, a
+    /// neighbouring instance's heatmap can lend support, and the number of terms varies with the
+    /// point (near image borders fewer views count), which biases U towards such points.
+    AllViews,
+}
+
+impl std::str::FromStr for ViewMode {
+    type Err = CoreError;
+    fn from_str(s: &str) -> Result<Self> {
+        match s.to_ascii_lowercase().as_str() {
+            "detected" => Ok(ViewMode::Detected),
+            "all" | "all_views" | "allviews" => Ok(ViewMode::AllViews),
+            _ => Err(CoreError::input(
+                "views",
+                format!("unknown view mode '{s}' (detected | all)"),
+            )),
+        }
+    }
+}
+
+/// One view's contribution to U: its camera and, per heatmap, the world → cell map.
+struct Term<'a> {
+    cam: usize,
+    maps: Vec<([[f64; 4]; 3], &'a Heatmaps)>,
+}
+
+/// The uncertainty field of one object: which (camera, heatmaps) pairs enter U.
+pub struct Field<'a> {
+    cams: &'a [Camera],
+    terms: Vec<Term<'a>>,
+    mode: ViewMode,
+    neg_log_eps: f64,
+    eps: f64,
+}
+
+impl<'a> Field<'a> {
+    /// `group`: the object's detection indices.
+    pub fn new(
+        cams: &'a [Camera],
+        dets: &'a [Detection],
+        group: &[usize],
+        mode: ViewMode,
+        eps: f64,
+    ) -> Result<Self> {
+        if !(eps > 0.0 && eps < 1.0) {
+            return Err(CoreError::input("eps", "must be in (0, 1)"));
+        }
+        let mut terms = Vec::new();
+        let term = |v: usize, hms: Vec<&'a Heatmaps>| Term {
+            cam: v,
+            maps: hms
+                .into_iter()
+                .map(|h| (h.cell_projection(&cams[v]), h))
+                .collect(),
+        };
+        match mode {
+            ViewMode::Detected => {
+                for &d in group {
+                    let det = dets
+                        .get(d)
+                        .ok_or_else(|| CoreError::input("group", format!("no detection {d}")))?;
+                    if det.view >= cams.len() {
+                        return Err(CoreError::input(
+                            "detections.view",
+                            format!("view {} out of range", det.view),
+                        ));
+                    }
+                    terms.push(term(det.view, vec![&det.heatmaps]));
+                }
+            }
+            ViewMode::AllViews => {
+                if let Some(d) = dets.iter().position(|d| d.view >= cams.len()) {
+                    return Err(CoreError::input(
+                        format!("detections[{d}].view"),
+                        "view out of range",
+                    ));
+                }
+                for v in 0..cams.len() {
+                    let hms = dets
+                        .iter()
+                        .filter(|d| d.view == v)
+                        .map(|d| &d.heatmaps)
+                        .collect();
+                    terms.push(term(v, hms));
+                }
+            }
+        }
+        Ok(Field {
+            cams,
+            terms,
+            mode,
+            neg_log_eps: -eps.ln(),
+            eps,
+        })
+    }
+
+    /// `(U_k(p), number of views that contributed)`.
+    ///
+    /// The per-view probabilities (each ≥ ε) are multiplied and a single logarithm taken: the
+    /// same sum of −ln terms, at one `ln` per point instead of one per view. With ε = 1e-4 the
+    /// product stays above 1e-300 for up to 75 views; beyond, the product is renormalised.
+    #[inline]
+    pub fn eval(&self, k: usize, p: &Vector3<f64>) -> (f64, usize) {
+        let mut prod = 1.0f64;
+        let mut log_acc = 0.0f64;
+        let mut n = 0;
+        for term in &self.terms {
+            if self.mode == ViewMode::AllViews && !self.cams[term.cam].sees(p) {
+                continue;
+            }
+            n += 1;
+            let prob = self.term_prob(term, k, p);
+            prod *= if prob > self.eps { prob } else { self.eps };
+            if prod < 1e-280 {
+                log_acc += prod.ln();
+                prod = 1.0;
+            }
+        }
+        (-(log_acc + prod.ln()), n)
+    }
+
+    /// Number of view terms (detections in `Detected` mode, cameras in `AllViews` mode).
+    pub fn num_terms(&self) -> usize {
+        self.terms.len()
+    }
+
+    /// Index of the term a detection contributes to (its position in the group, or its view).
+    pub fn term_of(&self, det_view: usize, group_pos: usize) -> usize {
+        match self.mode {
+            ViewMode::Detected => group_pos,
+            ViewMode::AllViews => det_view,
+        }
+    }
+
+    /// U_k(p) estimated from at most `max_terms` views: the term `own` (the vote's own view)
+    /// and evenly spaced others, scaled to the full number of terms. Returns (U, n) like
+    /// [`Field::eval`] with n the full count. Scoring every vote in every view costs
+    /// votes × views, which grows with the square of the number of views; this keeps it linear.
+    pub fn eval_sampled(
+        &self,
+        k: usize,
+        p: &Vector3<f64>,
+        own: usize,
+        max_terms: usize,
+    ) -> (f64, usize) {
+        let t = self.terms.len();
+        if max_terms == 0 || t <= max_terms {
+            return self.eval(k, p);
+        }
+        let mut prod = 1.0f64;
+        let mut log_acc = 0.0f64;
+        let mut n = 0;
+        for j in 0..max_terms {
+            let term = &self.terms[(own + j * t / max_terms) % t];
+            if self.mode == ViewMode::AllViews && !self.cams[term.cam].sees(p) {
+                continue;
+            }
+            n += 1;
+            prod *= self.term_prob(term, k, p).max(self.eps);
+            if prod < 1e-280 {
+                log_acc += prod.ln();
+                prod = 1.0;
+            }
+        }
+        let u = -(log_acc + prod.ln());
+        let scale = t as f64 / max_terms as f64;
+        (u * scale, (n as f64 * scale).round() as usize)
+    }
+
+    #[inline]
+    fn term_prob(&self, term: &Term<'_>, k: usize, p: &Vector3<f64>) -> f64 {
+        let mut prob = 0.0f64;
+        for (m, h) in &term.maps {
+            let z = m[2][0] * p.x + m[2][1] * p.y + m[2][2] * p.z + m[2][3];
+            if z <= 1e-9 {
+                continue;
+            }
+            let iz = 1.0 / z;
+            let a = (m[0][0] * p.x + m[0][1] * p.y + m[0][2] * p.z + m[0][3]) * iz;
+            let b = (m[1][0] * p.x + m[1][1] * p.y + m[1][2] * p.z + m[1][3]) * iz;
+            if let Some(v) = h.sample_cell(k, a, b) {
+                prob = prob.max(v);
+            }
+        }
+        prob
+    }
+
+    /// Σ_k U_k(pose·o_k) over all model keypoints, and the normalised uncertainty
+    /// (1/K)·Σ_k U_k/n_k (mean −ln probability per keypoint and view, comparable across objects
+    /// seen in different numbers of views; a keypoint no view sees counts −ln ε).
+    pub fn pose_uncertainty(&self, kps_world: &[Vector3<f64>]) -> (f64, f64) {
+        let mut sum = 0.0;
+        let mut norm = 0.0;
+        for (k, p) in kps_world.iter().enumerate() {
+            let (u, n) = self.eval(k, p);
+            sum += u;
+            norm += if n > 0 {
+                u / n as f64
+            } else {
+                self.neg_log_eps
+            };
+        }
+        let kn = kps_world.len().max(1) as f64;
+        (sum, norm / kn)
+    }
+
+    pub fn neg_log_eps(&self) -> f64 {
+        self.neg_log_eps
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geom::Pose;
+    use nalgebra::Matrix3;
+
+    fn cam() -> Camera {
+        let k = Matrix3::new(500.0, 0.0, 320.0, 0.0, 500.0, 240.0, 0.0, 0.0, 1.0);
+        Camera::new(k, Pose::identity(), Some((640, 480))).unwrap()
+    }
+
+    #[test]
+    fn crop_mapping_puts_cell_centres_where_documented() {
+        // Cell (a=2, b=1) of a crop at (100, 50) with 4 px per cell has its centre at
+        // u = 100 + 2.5·4 − 0.5 = 109.5, v = 50 + 1.5·4 − 0.5 = 55.5.
+        let mut data = vec![0.0f32; 3 * 5];
+        data[5 + 2] = 1.0;
+        let hm = Heatmaps::new(
+            1,
+            3,
+            5,
+            data,
+            CropBox {
+                x0: 100.0,
+                y0: 50.0,
+                sx: 4.0,
+                sy: 4.0,
+            },
+        )
+        .unwrap();
+        assert!((hm.sample(0, 109.5, 55.5).unwrap() - 1.0).abs() < 1e-12);
+        // Half a cell to the right: halfway to the next (zero) cell.
+        assert!((hm.sample(0, 111.5, 55.5).unwrap() - 0.5).abs() < 1e-12);
+        // The crop spans image x in [99.5, 119.5): outside is None, the border clamps.
+        assert!(hm.sample(0, 99.0, 55.5).is_none());
+        assert!(hm.sample(0, 99.6, 55.5).is_some());
+        assert!(hm.sample(0, 120.0, 55.5).is_none());
+        assert!(hm.sample(1, 109.5, 55.5).is_none());
+    }
+
+    #[test]
+    fn heatmap_validation_rejects_bad_shapes_and_nan() {
+        let c = CropBox {
+            x0: 0.0,
+            y0: 0.0,
+            sx: 1.0,
+            sy: 1.0,
+        };
+        assert!(Heatmaps::new(1, 2, 2, vec![0.0; 3], c).is_err());
+        assert!(Heatmaps::new(0, 2, 2, vec![], c).is_err());
+        assert!(Heatmaps::new(1, 1, 1, vec![f32::NAN], c).is_err());
+        assert!(Heatmaps::new(1, 1, 1, vec![0.5], CropBox { sx: 0.0, ..c }).is_err());
+    }
+
+    #[test]
+    fn uncertainty_is_minus_log_probability_summed_over_views() {
+        let cams = vec![cam(), cam()];
+        let crop = CropBox {
+            x0: 0.0,
+            y0: 0.0,
+            sx: 1.0,
+            sy: 1.0,
+        };
+        let det = |view, val: f32| Detection {
+            view,
+            heatmaps: Heatmaps::new(1, 480, 640, vec![val; 640 * 480], crop).unwrap(),
+            candidates: vec![],
+        };
+        let dets = vec![det(0, 0.5), det(1, 0.25)];
+        let f = Field::new(&cams, &dets, &[0, 1], ViewMode::Detected, 1e-4).unwrap();
+        let (u, n) = f.eval(0, &Vector3::new(0.0, 0.0, 500.0));
+        assert_eq!(n, 2);
+        assert!((u - (-(0.5f64).ln() - (0.25f64).ln())).abs() < 1e-6);
+        // Behind the camera: ε in every view.
+        let (u2, _) = f.eval(0, &Vector3::new(0.0, 0.0, -500.0));
+        assert!((u2 - 2.0 * -(1e-4f64).ln()).abs() < 1e-9);
+        // All-views mode skips views that cannot see the point.
+        let fa = Field::new(&cams, &dets[..1], &[0], ViewMode::AllViews, 1e-4).unwrap();
+        assert_eq!(fa.eval(0, &Vector3::new(0.0, 0.0, -500.0)).1, 0);
+        // A view that sees the point but has no detection counts −ln ε there.
+        let (u3, n3) = fa.eval(0, &Vector3::new(0.0, 0.0, 500.0));
+        assert_eq!(n3, 2);
+        assert!((u3 - (-(0.5f64).ln() - (1e-4f64).ln())).abs() < 1e-6);
+    }
+
+    #[test]
+    fn robust_centre_ignores_a_third_of_outliers() {
+        let mut rng = crate::geom::Rng::new(3);
+        let truth = Vector3::new(10.0, 20.0, 600.0);
+        let mut v: Vec<_> = (0..70)
+            .map(|_| truth + Vector3::new(rng.normal(), rng.normal(), rng.normal()) * 0.5)
+            .collect();
+        v.extend(
+            (0..30)
+                .map(|_| truth + Vector3::new(rng.uniform(), rng.uniform(), rng.uniform()) * 60.0),
+        );
+        let c = robust_centre(&v, 5.0).unwrap();
+        assert!((c - truth).norm() < 0.3, "{c:?}");
+        assert!(robust_centre(&[], 5.0).is_none());
+    }
+
+    #[test]
+    fn association_groups_by_centre_and_never_twice_per_view() {
+        let cams = vec![cam(), cam(), cam()];
+        let crop = CropBox {
+            x0: 0.0,
+            y0: 0.0,
+            sx: 1.0,
+            sy: 1.0,
+        };
+        let det = |view, centre: Vector3<f64>| Detection {
+            view,
+            heatmaps: Heatmaps::new(2, 1, 1, vec![0.0; 2], crop).unwrap(),
+            candidates: (0..5)
+                .map(|i| Candidate {
+                    kp: 1,
+                    p: centre + Vector3::x() * (i as f64 * 0.1),
+                    pixel: i,
+                    src: centre,
+                })
+                .collect(),
+        };
+        let a = Vector3::new(0.0, 0.0, 500.0);
+        let b = Vector3::new(30.0, 0.0, 500.0);
+        // Two objects, seen in views 0-2; view 1 also has a second detection near a.
+        let dets = vec![
+            det(0, a),
+            det(1, a),
+            det(2, b),
+            det(0, b),
+            det(1, a + Vector3::x() * 2.0),
+        ];
+        let w = to_world(&cams, &dets).unwrap();
+        let groups = associate(&dets, &w, 5.0).unwrap();
+        let mut sets: Vec<Vec<usize>> = groups.iter().map(|g| g.detections.clone()).collect();
+        sets.sort();
+        assert_eq!(sets, vec![vec![0, 1], vec![2, 3], vec![4]]);
+        assert!(associate(&dets, &w, 0.0).is_err());
+        let bad = vec![det(7, a)];
+        assert!(to_world(&cams, &bad).is_err());
+    }
+}

@@ -1,0 +1,495 @@
+//! The whole per-scene method: association → uncertainty → RANSAC → filtered ICP → confidence.
+
+use crate::camera::Camera;
+use crate::error::{CoreError, Result};
+use crate::fusion::{associate, to_world, Detection, Field, ViewMode, WorldCandidate};
+use crate::geom::{check_finite, Pose};
+use crate::icp::{icp, icp_stats, IcpParams, IcpResult, ModelIndex};
+use crate::ransac::{ransac, Hypothesis, RansacParams};
+use crate::score::{confidence, ScoreWeights};
+use nalgebra::Vector3;
+use rayon::prelude::*;
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct PipelineParams {
+    /// Association radius (mm) for centre keypoints across views.
+    pub assoc_radius: f64,
+    pub views: ViewMode,
+    /// Probability floor ε in −ln(max(h, ε)).
+    pub eps: f64,
+    pub ransac: RansacParams,
+    pub icp: IcpParams,
+    /// Keep this fraction of the object cloud, the points with the lowest vote uncertainty.
+    pub cloud_keep_fraction: f64,
+    /// ... and only points whose vote uncertainty (mean per-view −ln probability) is below this.
+    pub cloud_max_uncertainty: f64,
+    /// Refine only the best this many RANSAC hypotheses with ICP (0 = all `top_k`).
+    pub icp_hypotheses: usize,
+    /// Score each vote on at most this many views (0 = all), see [`Field::eval_sampled`].
+    /// Hypotheses are always scored on all views.
+    pub max_uncertainty_views: usize,
+    pub weights: ScoreWeights,
+}
+
+impl Default for PipelineParams {
+    fn default() -> Self {
+        PipelineParams {
+            assoc_radius: 10.0,
+            views: ViewMode::Detected,
+            eps: 1e-4,
+            ransac: RansacParams::default(),
+            icp: IcpParams {
+                max_corr_dist: 10.0,
+                max_points: 1000,
+                ..IcpParams::default()
+            },
+            cloud_keep_fraction: 0.7,
+            cloud_max_uncertainty: f64::INFINITY,
+            icp_hypotheses: 0,
+            max_uncertainty_views: 8,
+            weights: ScoreWeights::default(),
+        }
+    }
+}
+
+/// An object's point cloud: one point per (detection, source pixel), world frame, with the mean
+/// normalised uncertainty (U/n over the views) of the votes that pixel cast.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct ObjectCloud {
+    pub points: Vec<Vector3<f64>>,
+    pub uncertainty: Vec<f64>,
+}
+
+/// Builds the object cloud from candidates and their per-view-normalised uncertainties.
+pub fn object_cloud(cands: &[WorldCandidate], u_norm: &[f64]) -> ObjectCloud {
+    let mut idx: Vec<usize> = (0..cands.len()).collect();
+    idx.sort_by_key(|&i| (cands[i].det, cands[i].pixel));
+    let mut out = ObjectCloud::default();
+    let mut i = 0;
+    while i < idx.len() {
+        let key = (cands[idx[i]].det, cands[idx[i]].pixel);
+        let (mut s, mut n) = (0.0, 0usize);
+        let src = cands[idx[i]].src;
+        while i < idx.len() && (cands[idx[i]].det, cands[idx[i]].pixel) == key {
+            s += u_norm[idx[i]];
+            n += 1;
+            i += 1;
+        }
+        out.points.push(src);
+        out.uncertainty.push(s / n as f64);
+    }
+    out
+}
+
+/// The reliable part of a cloud: the `keep_fraction` lowest-uncertainty points, and only those
+/// at or below `max_uncertainty`.
+pub fn filter_cloud(
+    cloud: &ObjectCloud,
+    keep_fraction: f64,
+    max_uncertainty: f64,
+) -> Result<Vec<Vector3<f64>>> {
+    if !(keep_fraction > 0.0 && keep_fraction <= 1.0) {
+        return Err(CoreError::input("cloud_keep_fraction", "must be in (0, 1]"));
+    }
+    if max_uncertainty.is_nan() {
+        return Err(CoreError::input("cloud_max_uncertainty", "NaN"));
+    }
+    let n = cloud.points.len();
+    if n == 0 {
+        return Ok(Vec::new());
+    }
+    let mut idx: Vec<usize> = (0..n).collect();
+    idx.sort_by(|&a, &b| {
+        cloud.uncertainty[a]
+            .total_cmp(&cloud.uncertainty[b])
+            .then(a.cmp(&b))
+    });
+    let keep = ((n as f64 * keep_fraction).ceil() as usize).clamp(1, n);
+    let mut sel: Vec<usize> = idx
+        .into_iter()
+        .take(keep)
+        .filter(|&i| cloud.uncertainty[i] <= max_uncertainty)
+        .collect();
+    // Original order: a stride subsample in ICP then spreads over all views.
+    sel.sort_unstable();
+    Ok(sel.into_iter().map(|i| cloud.points[i]).collect())
+}
+
+/// The final estimate for one object.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ObjectEstimate {
+    pub detections: Vec<usize>,
+    pub centre: Option<Vector3<f64>>,
+    /// Model-to-world pose: of each refined hypothesis, its ICP result (and its RANSAC pose
+    /// when ICP did not succeed), the one with the highest confidence.
+    pub pose: Pose,
+    pub confidence: f64,
+    /// Normalised keypoint uncertainty at `pose`.
+    pub uncertainty: f64,
+    /// ICP terms at `pose` (inlier RMSE, inlier fraction) and ICP's own report.
+    pub rmse: f64,
+    pub inlier_fraction: f64,
+    pub icp: Option<IcpResult>,
+    /// Index into `hypotheses` of the one that gave `pose`.
+    pub chosen: usize,
+    pub hypotheses: Vec<Hypothesis>,
+    /// Points of the object cloud before / after filtering.
+    pub cloud_points: usize,
+    pub cloud_filtered: usize,
+}
+
+/// Candidate uncertainties U and U/n (per view) of an object, in parallel. `group` maps each
+/// candidate's detection to its view term; with more than `max_views` terms each vote is scored
+/// on `max_views` of them ([`Field::eval_sampled`]), 0 = all.
+pub fn candidate_uncertainty(
+    field: &Field<'_>,
+    dets: &[Detection],
+    group: &[usize],
+    cands: &[WorldCandidate],
+    max_views: usize,
+) -> (Vec<f64>, Vec<f64>) {
+    let nle = field.neg_log_eps();
+    let own = |det: usize| {
+        let pos = group.iter().position(|&d| d == det).unwrap_or(0);
+        field.term_of(dets.get(det).map_or(0, |d| d.view), pos)
+    };
+    let owns: Vec<usize> = group.iter().map(|&d| own(d)).collect();
+    let both: Vec<(f64, f64)> = cands
+        .par_iter()
+        .with_min_len(256)
+        .map(|c| {
+            let o = group
+                .iter()
+                .position(|&d| d == c.det)
+                .map_or(0, |i| owns[i]);
+            let (u, n) = field.eval_sampled(c.kp, &c.p, o, max_views);
+            (u, if n > 0 { u / n as f64 } else { nle })
+        })
+        .collect();
+    both.into_iter().unzip()
+}
+
+/// Runs the method on one scene for one object type. Objects whose group yields no pose (too
+/// few keypoints with candidates, no rigid sample) are left out of the result.
+pub fn estimate_poses(
+    cams: &[Camera],
+    dets: &[Detection],
+    model_kps: &[Vector3<f64>],
+    model: &ModelIndex,
+    syms: &[Pose],
+    p: &PipelineParams,
+) -> Result<Vec<ObjectEstimate>> {
+    if cams.is_empty() {
+        return Err(CoreError::input("cameras", "no cameras"));
+    }
+    check_finite(model_kps, "model_keypoints")?;
+    if let Some(d) = dets.iter().position(|d| d.heatmaps.k != model_kps.len()) {
+        return Err(CoreError::input(
+            format!("detections[{d}].heatmaps"),
+            format!(
+                "{} heatmaps but {} model keypoints",
+                dets[d].heatmaps.k,
+                model_kps.len()
+            ),
+        ));
+    }
+    p.ransac.validate()?;
+    p.icp.validate()?;
+    p.weights.validate()?;
+    let world = to_world(cams, dets)?;
+    let groups = associate(dets, &world, p.assoc_radius)?;
+    let results: Vec<Result<Option<ObjectEstimate>>> = groups
+        .par_iter()
+        .map(|g| {
+            let field = Field::new(cams, dets, &g.detections, p.views, p.eps)?;
+            let cands: Vec<WorldCandidate> = g
+                .detections
+                .iter()
+                .flat_map(|&d| world[d].iter().copied())
+                .collect();
+            let (u, u_norm) =
+                candidate_uncertainty(&field, dets, &g.detections, &cands, p.max_uncertainty_views);
+            let hyps = ransac(&field, &cands, &u, model_kps, syms, &p.ransac)?;
+            if hyps.is_empty() {
+                return Ok(None);
+            }
+            let cloud = object_cloud(&cands, &u_norm);
+            let filtered = filter_cloud(&cloud, p.cloud_keep_fraction, p.cloud_max_uncertainty)?;
+            let n_icp = if p.icp_hypotheses == 0 {
+                hyps.len()
+            } else {
+                p.icp_hypotheses.min(hyps.len())
+            };
+            let mut best: Option<ObjectEstimate> = None;
+            for (hi, h) in hyps.iter().take(n_icp).enumerate() {
+                // Candidates for this hypothesis: the ICP pose, and the RANSAC pose when ICP did
+                // not succeed (a failed ICP may have wandered off a good start).
+                let mut options: Vec<(Pose, f64, f64)> = Vec::new();
+                let mut icp_res = None;
+                if filtered.is_empty() {
+                    options.push((h.pose, f64::INFINITY, 0.0));
+                } else {
+                    let r = icp(model, &filtered, &h.pose, &p.icp)?;
+                    options.push((r.pose, r.rmse, r.inlier_fraction));
+                    if !r.success {
+                        let (rmse, frac) = icp_stats(model, &filtered, &h.pose, &p.icp);
+                        options.push((h.pose, rmse, frac));
+                    }
+                    icp_res = Some(r);
+                }
+                for (pose, rmse, frac) in options {
+                    let kw: Vec<Vector3<f64>> = model_kps.iter().map(|o| pose.apply(o)).collect();
+                    let (_, un) = field.pose_uncertainty(&kw);
+                    let conf = confidence(un, rmse, frac, &p.weights);
+                    if best.as_ref().is_none_or(|b| conf > b.confidence) {
+                        best = Some(ObjectEstimate {
+                            detections: g.detections.clone(),
+                            centre: g.centre,
+                            pose,
+                            confidence: conf,
+                            uncertainty: un,
+                            rmse,
+                            inlier_fraction: frac,
+                            icp: icp_res.clone(),
+                            chosen: hi,
+                            hypotheses: Vec::new(),
+                            cloud_points: cloud.points.len(),
+                            cloud_filtered: filtered.len(),
+                        });
+                    }
+                }
+            }
+            Ok(best.map(|mut b| {
+                b.hypotheses = hyps;
+                b
+            }))
+        })
+        .collect();
+    let mut out = Vec::new();
+    for r in results {
+        if let Some(e) = r? {
+            out.push(e);
+        }
+    }
+    Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::fusion::Candidate;
+    use crate::geom::Rng;
+    use crate::metrics::{add, re, te};
+    use crate::synth;
+
+    fn ransac_of_scene(
+        cams: &[Camera],
+        dets: &[Detection],
+        m: &synth::Model,
+        p: &RansacParams,
+    ) -> Vec<Hypothesis> {
+        let world = to_world(cams, dets).unwrap();
+        let groups = associate(dets, &world, 10.0).unwrap();
+        assert_eq!(groups.len(), 1, "one object must give one group");
+        let g = &groups[0];
+        let field = Field::new(cams, dets, &g.detections, ViewMode::Detected, 1e-4).unwrap();
+        let cands: Vec<_> = g
+            .detections
+            .iter()
+            .flat_map(|&d| world[d].iter().copied())
+            .collect();
+        let (u, _) = candidate_uncertainty(&field, dets, &g.detections, &cands, 0);
+        ransac(&field, &cands, &u, &m.keypoints, &[], p).unwrap()
+    }
+
+    #[test]
+    fn fusion_recovers_the_pose_from_8_views_with_30_percent_outliers() {
+        let mut rng = Rng::new(1);
+        let m = synth::model(&mut rng);
+        for trial in 0..4 {
+            let gt = synth::pose(0.7 + trial as f64 * 1.3, Vector3::new(5.0, -8.0, 20.0));
+            let cams = synth::cameras(8, gt.t);
+            let dets = synth::detections(&mut rng, &cams, &m, &[gt], &synth::SceneSpec::default());
+            let p = RansacParams {
+                seed: trial,
+                ..RansacParams::default()
+            };
+            let hyps = ransac_of_scene(&cams, &dets, &m, &p);
+            assert!(!hyps.is_empty() && hyps.len() <= 5);
+            let best = &hyps[0];
+            let (e_t, e_r) = (te(&best.pose, &gt), re(&best.pose, &gt));
+            eprintln!(
+                "8 views trial {trial}: te {e_t:.4} mm re {e_r:.4} deg, {} hypotheses",
+                hyps.len()
+            );
+            assert!(
+                e_t <= 0.2 && e_r <= 0.5,
+                "trial {trial}: te {e_t} mm, re {e_r} deg"
+            );
+            assert!(add(&best.pose, &gt, &m.points).unwrap() <= 0.2);
+            // Hypotheses are sorted by Σ U.
+            assert!(hyps.windows(2).all(|w| w[0].score <= w[1].score));
+        }
+    }
+
+    #[test]
+    fn fusion_still_gives_a_pose_from_one_view() {
+        let mut rng = Rng::new(2);
+        let m = synth::model(&mut rng);
+        let gt = synth::pose(-1.1, Vector3::new(0.0, 3.0, 15.0));
+        let cams = synth::cameras(8, gt.t);
+        let dets = synth::detections(
+            &mut rng,
+            &cams[..1],
+            &m,
+            &[gt],
+            &synth::SceneSpec::default(),
+        );
+        let hyps = ransac_of_scene(&cams[..1], &dets, &m, &RansacParams::default());
+        assert!(!hyps.is_empty());
+        // One view cannot triangulate; the pose comes from the depth of the votes, still close.
+        let e = add(&hyps[0].pose, &gt, &m.points).unwrap();
+        eprintln!("1 view: ADD {e:.3} mm");
+        assert!(e < 2.0, "ADD {e}");
+    }
+
+    #[test]
+    fn ransac_is_deterministic_for_a_seed() {
+        let mut rng = Rng::new(3);
+        let m = synth::model(&mut rng);
+        let gt = synth::pose(0.2, Vector3::zeros());
+        let cams = synth::cameras(4, gt.t);
+        let dets = synth::detections(&mut rng, &cams, &m, &[gt], &synth::SceneSpec::default());
+        let p = RansacParams {
+            iterations: 300,
+            seed: 99,
+            ..RansacParams::default()
+        };
+        let a = ransac_of_scene(&cams, &dets, &m, &p);
+        let b = ransac_of_scene(&cams, &dets, &m, &p);
+        assert_eq!(a, b);
+        // Same result on a single thread: no dependence on rayon's scheduling.
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(1)
+            .build()
+            .unwrap();
+        let c = pool.install(|| ransac_of_scene(&cams, &dets, &m, &p));
+        assert_eq!(a, c);
+    }
+
+    #[test]
+    fn full_pipeline_finds_two_objects_with_high_confidence() {
+        let mut rng = Rng::new(4);
+        let m = synth::model(&mut rng);
+        let gts = [
+            synth::pose(0.3, Vector3::new(-60.0, 0.0, 20.0)),
+            synth::pose(2.0, Vector3::new(70.0, 10.0, 20.0)),
+        ];
+        let cams = synth::cameras(8, Vector3::new(0.0, 0.0, 20.0));
+        let dets = synth::detections(&mut rng, &cams, &m, &gts, &synth::SceneSpec::default());
+        let model = ModelIndex::new(m.points.clone(), m.normals.clone()).unwrap();
+        let est = estimate_poses(
+            &cams,
+            &dets,
+            &m.keypoints,
+            &model,
+            &[],
+            &PipelineParams::default(),
+        )
+        .unwrap();
+        assert_eq!(est.len(), 2);
+        for gt in &gts {
+            let e = est
+                .iter()
+                .map(|o| add(&o.pose, gt, &m.points).unwrap())
+                .fold(f64::INFINITY, f64::min);
+            assert!(e < 0.05, "ADD {e} mm");
+        }
+        for o in &est {
+            assert_eq!(o.detections.len(), 8);
+            assert!(o.icp.as_ref().is_some_and(|r| r.success), "{o:?}");
+            assert!(
+                o.confidence > 0.3 && o.inlier_fraction > 0.95,
+                "{} {}",
+                o.confidence,
+                o.inlier_fraction
+            );
+            assert!(o.cloud_filtered < o.cloud_points);
+        }
+    }
+
+    #[test]
+    fn degenerate_inputs_give_no_pose_or_errors_never_panics() {
+        let mut rng = Rng::new(5);
+        let m = synth::model(&mut rng);
+        let gt = synth::pose(0.0, Vector3::zeros());
+        let cams = synth::cameras(2, gt.t);
+        let mut dets = synth::detections(&mut rng, &cams, &m, &[gt], &synth::SceneSpec::default());
+        let model = ModelIndex::new(m.points.clone(), m.normals.clone()).unwrap();
+        let pp = PipelineParams::default();
+        // No detections: nothing to estimate.
+        assert!(estimate_poses(&cams, &[], &m.keypoints, &model, &[], &pp)
+            .unwrap()
+            .is_empty());
+        // No cameras: an error.
+        assert!(estimate_poses(&[], &dets, &m.keypoints, &model, &[], &pp).is_err());
+        // Zero candidates: no pose.
+        let mut empty = dets.clone();
+        for d in &mut empty {
+            d.candidates.clear();
+        }
+        assert!(
+            estimate_poses(&cams, &empty, &m.keypoints, &model, &[], &pp)
+                .unwrap()
+                .is_empty()
+        );
+        // Candidates for only two keypoints: no pose.
+        let mut two = dets.clone();
+        for d in &mut two {
+            d.candidates.retain(|c| c.kp < 2);
+        }
+        assert!(estimate_poses(&cams, &two, &m.keypoints, &model, &[], &pp)
+            .unwrap()
+            .is_empty());
+        // Collinear model keypoints: an error.
+        let line: Vec<_> = (0..m.keypoints.len())
+            .map(|i| Vector3::new(i as f64, 0.0, 0.0))
+            .collect();
+        assert!(estimate_poses(&cams, &dets, &line, &model, &[], &pp).is_err());
+        // Wrong number of model keypoints: an error.
+        assert!(estimate_poses(&cams, &dets, &m.keypoints[..5], &model, &[], &pp).is_err());
+        // A NaN candidate: an error naming the detection.
+        dets[1].candidates[0] = Candidate {
+            p: Vector3::new(f64::NAN, 0.0, 0.0),
+            ..dets[1].candidates[0]
+        };
+        let e = estimate_poses(&cams, &dets, &m.keypoints, &model, &[], &pp).unwrap_err();
+        assert!(e.to_string().contains("detections[1]"), "{e}");
+        // All candidates at one point (collinear samples): no rigid fit, no pose, no panic.
+        let mut same = synth::detections(&mut rng, &cams, &m, &[gt], &synth::SceneSpec::default());
+        for d in &mut same {
+            for c in &mut d.candidates {
+                c.p = Vector3::new(1.0, 2.0, 600.0);
+            }
+        }
+        assert!(estimate_poses(&cams, &same, &m.keypoints, &model, &[], &pp)
+            .unwrap()
+            .is_empty());
+    }
+
+    #[test]
+    fn filtering_keeps_the_most_certain_points() {
+        let cloud = ObjectCloud {
+            points: (0..10).map(|i| Vector3::new(i as f64, 0.0, 0.0)).collect(),
+            uncertainty: (0..10).map(|i| (10 - i) as f64).collect(),
+        };
+        let f = filter_cloud(&cloud, 0.3, f64::INFINITY).unwrap();
+        assert_eq!(
+            f.iter().map(|p| p.x as usize).collect::<Vec<_>>(),
+            vec![7, 8, 9]
+        );
+        let g = filter_cloud(&cloud, 1.0, 2.5).unwrap();
+        assert_eq!(g.len(), 2);
+        assert!(filter_cloud(&cloud, 0.0, 1.0).is_err());
+    }
+}

@@ -1,0 +1,316 @@
+//! RANSAC over keypoint candidates: the pose minimising Σ_k U_k(R·o_k + t) subject to rigidity.
+//!
+//! Each iteration picks 3 different keypoints, one candidate each with probability
+//! ∝ exp(−U/T) (T = `temperature`, 1 in the paper), fits R, t by Kabsch (no scale) from the model
+//! keypoints o_k, and scores the pose by Σ_k U_k(R·o_k + t) over all K keypoints. Iteration i
+//! draws from its own generator seeded by (seed, i), so the parallel result is identical for a
+//! seed whatever the thread count. The best poses are de-duplicated in pose space (modulo the
+//! object's symmetries), refined by a local optimisation (mean of the candidates near each
+//! predicted keypoint, weighted Kabsch, kept only while Σ U decreases), and the `top_k`
+//! distinct ones returned, best first.
+
+use crate::error::{CoreError, Result};
+use crate::fusion::{Field, WorldCandidate};
+use crate::geom::{rotation_distance, Pose, Rng};
+use crate::kabsch::kabsch;
+use nalgebra::Vector3;
+use rayon::prelude::*;
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct RansacParams {
+    pub iterations: usize,
+    pub seed: u64,
+    /// Number of distinct poses returned.
+    pub top_k: usize,
+    /// Sampling temperature T in exp(−U/T).
+    pub temperature: f64,
+    /// A sample is skipped when a pairwise distance of its 3 candidates differs from the model's
+    /// by more than this (mm): it cannot be a rigid placement, so Kabsch and scoring are wasted.
+    pub rigidity_tol: f64,
+    /// Candidates within this distance (mm) of a predicted keypoint are its inliers in the
+    /// local optimisation.
+    pub inlier_radius: f64,
+    pub lo_iterations: usize,
+    /// Two poses closer than both thresholds (modulo a symmetry) are the same hypothesis.
+    pub nms_rotation_deg: f64,
+    pub nms_translation: f64,
+    /// Per keypoint, sample only among the this many lowest-U candidates (0 = all).
+    pub max_candidates: usize,
+    /// Per keypoint, the local optimisation averages only the this many lowest-U candidates
+    /// (0 = all): the most reliable votes, and a bounded cost per refinement.
+    pub lo_max_candidates: usize,
+}
+
+impl Default for RansacParams {
+    fn default() -> Self {
+        RansacParams {
+            iterations: 300,
+            seed: 0,
+            top_k: 5,
+            temperature: 1.0,
+            rigidity_tol: 5.0,
+            inlier_radius: 3.0,
+            lo_iterations: 5,
+            nms_rotation_deg: 15.0,
+            nms_translation: 10.0,
+            max_candidates: 0,
+            lo_max_candidates: 256,
+        }
+    }
+}
+
+impl RansacParams {
+    pub fn validate(&self) -> Result<()> {
+        let pos = |v: f64, f: &str| {
+            if v > 0.0 && v.is_finite() {
+                Ok(())
+            } else {
+                Err(CoreError::input(f, "must be a finite number > 0"))
+            }
+        };
+        pos(self.temperature, "temperature")?;
+        pos(self.rigidity_tol, "rigidity_tol")?;
+        pos(self.inlier_radius, "inlier_radius")?;
+        if !(self.nms_rotation_deg >= 0.0 && self.nms_translation >= 0.0) {
+            return Err(CoreError::input("nms", "thresholds must be >= 0"));
+        }
+        if self.iterations == 0 || self.top_k == 0 {
+            return Err(CoreError::input(
+                "iterations",
+                "iterations and top_k must be > 0",
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// A pose hypothesis (model to world).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Hypothesis {
+    pub pose: Pose,
+    /// Σ_k U_k(R·o_k + t).
+    pub score: f64,
+    /// (1/K)·Σ_k U_k/n_k, see [`Field::pose_uncertainty`].
+    pub uncertainty: f64,
+    /// Candidates within `inlier_radius` of their predicted keypoint.
+    pub inliers: usize,
+}
+
+/// Whether two poses are the same up to one of the symmetries (model-frame transforms S with
+/// model ≡ S·model, identity included or not).
+pub fn same_pose(a: &Pose, b: &Pose, syms: &[Pose], max_rot_rad: f64, max_trans: f64) -> bool {
+    let close =
+        |b: &Pose| rotation_distance(&a.r, &b.r) <= max_rot_rad && (a.t - b.t).norm() <= max_trans;
+    close(b) || syms.iter().any(|s| close(&b.compose(s)))
+}
+
+/// Model keypoints with inliers, the inlier means, their counts (as weights), and the total.
+type Consensus = (Vec<Vector3<f64>>, Vec<Vector3<f64>>, Vec<f64>, usize);
+
+struct PerKp {
+    pts: Vec<Vector3<f64>>,
+    cdf: Vec<f64>,
+}
+
+impl PerKp {
+    fn sample(&self, rng: &mut Rng) -> Option<&Vector3<f64>> {
+        let total = *self.cdf.last()?;
+        let r = rng.uniform() * total;
+        let i = self
+            .cdf
+            .partition_point(|&c| c <= r)
+            .min(self.pts.len() - 1);
+        self.pts.get(i)
+    }
+}
+
+/// `cands`: the object's world candidates; `cand_u[i]`: U of candidate i (as [`Field::eval`]).
+/// Returns up to `top_k` distinct hypotheses, best first; empty when fewer than 3 keypoints
+/// have candidates or no sample gave a rigid, non-degenerate fit ("no pose", not an error).
+pub fn ransac(
+    field: &Field<'_>,
+    cands: &[WorldCandidate],
+    cand_u: &[f64],
+    model_kps: &[Vector3<f64>],
+    syms: &[Pose],
+    p: &RansacParams,
+) -> Result<Vec<Hypothesis>> {
+    p.validate()?;
+    let k = model_kps.len();
+    if k < 3 {
+        return Err(CoreError::input(
+            "model_keypoints",
+            "need at least 3 model keypoints",
+        ));
+    }
+    crate::geom::check_finite(model_kps, "model_keypoints")?;
+    kabsch(model_kps, model_kps, None)
+        .map_err(|_| CoreError::input("model_keypoints", "model keypoints are collinear"))?;
+    if cand_u.len() != cands.len() {
+        return Err(CoreError::input(
+            "cand_u",
+            "one uncertainty per candidate required",
+        ));
+    }
+    if let Some(c) = cands.iter().find(|c| c.kp >= k) {
+        return Err(CoreError::input(
+            "kp_index",
+            format!("keypoint {} but {k} model keypoints", c.kp),
+        ));
+    }
+    // Per keypoint: candidates sorted by U, truncated, with the cumulative sampling weights.
+    let mut per: Vec<PerKp> = Vec::with_capacity(k);
+    let mut all_pts: Vec<Vec<Vector3<f64>>> = Vec::with_capacity(k);
+    // One pass to bucket the candidates by keypoint (not one scan per keypoint).
+    let mut buckets: Vec<Vec<usize>> = vec![Vec::new(); k];
+    for (i, c) in cands.iter().enumerate() {
+        if cand_u[i].is_finite() {
+            buckets[c.kp].push(i);
+        }
+    }
+    for mut idx in buckets {
+        idx.sort_by(|&a, &b| cand_u[a].total_cmp(&cand_u[b]).then(a.cmp(&b)));
+        let n_lo = if p.lo_max_candidates == 0 {
+            idx.len()
+        } else {
+            p.lo_max_candidates.min(idx.len())
+        };
+        all_pts.push(idx[..n_lo].iter().map(|&i| cands[i].p).collect());
+        if p.max_candidates > 0 {
+            idx.truncate(p.max_candidates);
+        }
+        let umin = idx.first().map_or(0.0, |&i| cand_u[i]);
+        let mut acc = 0.0;
+        let cdf = idx
+            .iter()
+            .map(|&i| {
+                acc += (-(cand_u[i] - umin) / p.temperature).exp();
+                acc
+            })
+            .collect();
+        per.push(PerKp {
+            pts: idx.iter().map(|&i| cands[i].p).collect(),
+            cdf,
+        });
+    }
+    let avail: Vec<usize> = (0..k).filter(|&kp| !per[kp].pts.is_empty()).collect();
+    if avail.len() < 3 {
+        return Ok(Vec::new());
+    }
+    let score_of = |pose: &Pose| -> (f64, f64) {
+        let kw: Vec<Vector3<f64>> = model_kps.iter().map(|o| pose.apply(o)).collect();
+        field.pose_uncertainty(&kw)
+    };
+    let raw: Vec<(f64, usize, Pose)> = (0..p.iterations)
+        .into_par_iter()
+        .filter_map(|it| {
+            let mut rng = Rng::stream(p.seed, it as u64);
+            let n = avail.len();
+            let a = rng.below(n);
+            let mut b = rng.below(n - 1);
+            if b >= a {
+                b += 1;
+            }
+            let mut c = rng.below(n - 2);
+            for lo in [a.min(b), a.max(b)] {
+                if c >= lo {
+                    c += 1;
+                }
+            }
+            let ks = [avail[a], avail[b], avail[c]];
+            let mut q = [Vector3::zeros(); 3];
+            for (j, &kp) in ks.iter().enumerate() {
+                q[j] = *per[kp].sample(&mut rng)?;
+            }
+            let o = [model_kps[ks[0]], model_kps[ks[1]], model_kps[ks[2]]];
+            for (i, j) in [(0, 1), (0, 2), (1, 2)] {
+                if ((q[i] - q[j]).norm() - (o[i] - o[j]).norm()).abs() > p.rigidity_tol {
+                    return None;
+                }
+            }
+            let pose = kabsch(&o, &q, None).ok()?;
+            let (s, _) = score_of(&pose);
+            Some((s, it, pose))
+        })
+        .collect();
+    let mut raw = raw;
+    raw.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+    let rot = p.nms_rotation_deg.to_radians();
+    let mut kept: Vec<Pose> = Vec::new();
+    for (_, _, pose) in &raw {
+        if kept.len() >= p.top_k {
+            break;
+        }
+        if !kept
+            .iter()
+            .any(|k| same_pose(k, pose, syms, rot, p.nms_translation))
+        {
+            kept.push(*pose);
+        }
+    }
+    let r2 = p.inlier_radius * p.inlier_radius;
+    let inliers_of = |pose: &Pose| -> Consensus {
+        let (mut src, mut dst, mut w, mut total) = (Vec::new(), Vec::new(), Vec::new(), 0);
+        for kp in 0..k {
+            let pred = pose.apply(&model_kps[kp]);
+            let (mut s, mut n) = (Vector3::zeros(), 0usize);
+            for c in &all_pts[kp] {
+                if (c - pred).norm_squared() <= r2 {
+                    s += c;
+                    n += 1;
+                }
+            }
+            if n > 0 {
+                src.push(model_kps[kp]);
+                dst.push(s / n as f64);
+                w.push(n as f64);
+                total += n;
+            }
+        }
+        (src, dst, w, total)
+    };
+    let mut refined: Vec<Hypothesis> = kept
+        .par_iter()
+        .map(|pose| {
+            // Accept a step while the consensus does not shrink. U itself is not the criterion:
+            // bilinear heatmaps have their maxima at cell centres, so U is quantised at the cell
+            // size and would stop the refinement short of the candidates' precision.
+            let mut best = *pose;
+            let mut cur = inliers_of(&best);
+            for _ in 0..p.lo_iterations {
+                let Ok(next) = kabsch(&cur.0, &cur.1, Some(&cur.2)) else {
+                    break;
+                };
+                let nxt = inliers_of(&next);
+                if nxt.3 < cur.3 {
+                    break;
+                }
+                let moved = (next.t - best.t).norm() + rotation_distance(&next.r, &best.r);
+                best = next;
+                cur = nxt;
+                if moved < 1e-9 {
+                    break;
+                }
+            }
+            let best_n = cur.3;
+            let (score, uncertainty) = score_of(&best);
+            Hypothesis {
+                pose: best,
+                score,
+                uncertainty,
+                inliers: best_n,
+            }
+        })
+        .collect();
+    refined.sort_by(|a, b| a.score.total_cmp(&b.score));
+    let mut out: Vec<Hypothesis> = Vec::new();
+    for h in refined {
+        if !out
+            .iter()
+            .any(|o| same_pose(&o.pose, &h.pose, syms, rot, p.nms_translation))
+        {
+            out.push(h);
+        }
+    }
+    Ok(out)
+}
