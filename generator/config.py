@@ -10,11 +10,12 @@ from pathlib import Path
 from typing import Any, Literal
 
 import yaml
-from pydantic import BaseModel, Field, ValidationError, model_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from generator.config_base import Section
 from generator.errors import BinsightError
 from trainer.config_schema import TrainConfig
+from trainer.validate_config import DemoConfig, ValidateConfig
 
 
 class CadConfig(Section):
@@ -149,7 +150,7 @@ class LightConfig(Section):
     temperature_k: Range = (3500.0, 7500.0)
     distance_mm: Range = (700.0, 1500.0)
     polar_deg: Range = (0.0, 60.0)
-    world_strength: Range = (0.05, 0.6)
+    world_strength: Range = (0.05, 0.4)
 
     @model_validator(mode="after")
     def _ranges(self) -> LightConfig:
@@ -259,21 +260,26 @@ class GenerateConfig(Section):
 
 
 class Config(Section):
+    model_config = ConfigDict(extra="forbid", validate_assignment=True, populate_by_name=True)
+
     cad: CadConfig = CadConfig()
     generate: GenerateConfig = GenerateConfig()
     train: TrainConfig = TrainConfig()
+    # `validate` would shadow pydantic's BaseModel.validate: the YAML key is an alias.
+    validation: ValidateConfig = Field(ValidateConfig(), alias="validate")
+    demo: DemoConfig = DemoConfig()
 
 
 def _allowed_keys(model: type[BaseModel], loc: tuple[Any, ...]) -> list[str] | None:
     """The field names of the section at `loc` (for 'unknown key' errors)."""
     cur: Any = model
     for part in loc[:-1]:
-        fields = getattr(cur, "model_fields", None)
-        if not fields or part not in fields:
+        fields = {(f.alias or n): f for n, f in (getattr(cur, "model_fields", None) or {}).items()}
+        if part not in fields:
             return None
         cur = fields[part].annotation
     fields = getattr(cur, "model_fields", None)
-    return sorted(fields) if fields else None
+    return sorted((f.alias or n) for n, f in fields.items()) if fields else None
 
 
 def format_validation_error(err: ValidationError, source: str) -> BinsightError:
@@ -347,4 +353,4 @@ def load_config(path: str | Path | None = None, sets: list[str] | None = None) -
 
 
 def config_to_dict(cfg: Config) -> dict[str, Any]:
-    return cfg.model_dump(mode="json")
+    return cfg.model_dump(mode="json", by_alias=True)

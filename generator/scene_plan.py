@@ -143,14 +143,15 @@ def plan_scene(
         "wall_mm": b.wall_mm,
         "floor_mm": b.floor_mm,
         "material": {
-            "color": [float(x) for x in rng.uniform(0.05, 0.6, size=3)],
+            # Industrial bins: greys with a slight tint.
+            "color": [float(x) for x in np.clip(rng.uniform(0.08, 0.45) + rng.uniform(-0.06, 0.06, 3), 0, 1)],
             "metallic": float(rng.uniform(0.0, 0.3)),
             "roughness": _u(rng, cfg.material.bin_roughness),
         },
     }
     ground = {
         "material": {
-            "color": [float(x) for x in rng.uniform(0.05, 0.7, size=3)],
+            "color": [float(x) for x in np.clip(rng.uniform(0.05, 0.5) + rng.uniform(-0.08, 0.08, 3), 0, 1)],
             "metallic": 0.0,
             "roughness": _u(rng, cfg.material.ground_roughness),
         }
@@ -214,7 +215,7 @@ def plan_scene(
                 "spot_deg": float(rng.uniform(40, 90)),
             }
         )
-    world = {"color": [float(x) for x in rng.uniform(0.3, 1.0, size=3)], "strength": _u(rng, lc.world_strength)}
+    world = {"color": [float(x) for x in rng.uniform(0.4, 1.0, size=3)], "strength": _u(rng, lc.world_strength)}
     sn = cfg.sensor_noise
     noise = {
         "noise_std": [_u(rng, sn.noise_std) for _ in cameras],

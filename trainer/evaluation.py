@@ -1,0 +1,109 @@
+"""Scoring estimates against the ground truth, bop_toolkit style (errors and matching in rust_core):
+correct-detection rate at correct_fraction x diameter, the paper's green / yellow / red split,
+mean errors of the correct detections, and the pooled precision-recall curve."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+import rust_core
+from trainer.fusion_methods import Estimate
+
+
+@dataclass
+class Tally:
+    """Pooled over scenes (or views, for single-view) for one method."""
+
+    n_gt: int = 0
+    outcome: dict[str, int] = field(default_factory=lambda: {"green": 0, "yellow": 0, "red": 0})
+    errors: dict[str, list[tuple[float, float]]] = field(default_factory=lambda: {"green": [], "yellow": [], "red": []})
+    scores: list[float] = field(default_factory=list)  # of estimates not matched to an ignored ground truth
+    tp: list[bool] = field(default_factory=list)
+    uncertainty: dict[str, list[float]] = field(default_factory=lambda: {"green": [], "yellow": [], "red": []})
+
+    def summary(self) -> dict:
+        n = max(self.n_gt, 1)
+        pr = rust_core.precision_recall(self.scores, self.tp, self.n_gt) if self.scores and self.n_gt else None
+        out = {
+            "n_gt": self.n_gt,
+            "correct_detection_rate": self.outcome["green"] / n,
+            "share": {k: v / n for k, v in self.outcome.items()},
+            "mean_error": {k: (list(np.mean(v, axis=0)) if v else None) for k, v in self.errors.items()},
+            "average_precision": float(pr["average_precision"]) if pr else 0.0,
+            "n_estimates": len(self.scores),
+        }
+        if pr:
+            out["pr"] = {"precision": pr["precision"].tolist(), "recall": pr["recall"].tolist(),
+                         "thresholds": pr["thresholds"].tolist()}
+            out["precision_at_recall"] = precision_at_recall(pr["precision"], pr["recall"])
+        return out
+
+
+def precision_at_recall(precision: np.ndarray, recall: np.ndarray, levels=(0.1, 0.25, 0.5, 0.75, 0.9)) -> dict:
+    """Best precision reachable at each recall level (interpolated, as in average precision)."""
+    out = {}
+    for r in levels:
+        ok = recall >= r - 1e-12
+        out[f"{r:g}"] = float(precision[ok].max()) if ok.any() else None
+    return out
+
+
+def score_scene(
+    tally: Tally,
+    estimates: list[Estimate],
+    R_gt: np.ndarray,
+    t_gt: np.ndarray,
+    evaluated: np.ndarray,
+    model_points: np.ndarray,
+    diameter: float,
+    symmetries,
+    error_type: str,
+    correct_fraction: float,
+    coarse_fraction: float,
+) -> list[str]:
+    """Adds one scene (or one view) to the tally. Returns the outcome of each estimate
+    ('green', 'yellow', 'red' or 'ignored') for drawing."""
+    n_eval = int(evaluated.sum())
+    tally.n_gt += n_eval
+    outcomes = ["red"] * len(estimates)
+    if not estimates:
+        tally.outcome["red"] += n_eval
+        return outcomes
+    if len(R_gt) == 0:
+        for e in estimates:
+            tally.scores.append(e.confidence)
+            tally.tp.append(False)
+            tally.uncertainty["red"].append(e.uncertainty)
+        return outcomes
+    R_est = np.array([e.R for e in estimates])
+    t_est = np.array([e.t for e in estimates])
+    scores = np.array([e.confidence for e in estimates])
+    ev = rust_core.evaluate_scene(R_est, t_est, scores, R_gt, t_gt, model_points, diameter, symmetries,
+                                  error_type, correct_fraction)
+    errors, matches = ev["errors"], ev["matches"]
+    matched_gt = set()
+    for i, g in enumerate(matches):
+        if g >= 0 and not evaluated[g]:
+            outcomes[i] = "ignored"  # an estimate of an object outside the evaluated set: not counted
+            continue
+        tally.scores.append(float(scores[i]))
+        tally.tp.append(bool(g >= 0))
+        if g >= 0:
+            matched_gt.add(int(g))
+            outcomes[i] = "green"
+        elif errors[i].min() < coarse_fraction * diameter:
+            outcomes[i] = "yellow"
+    for g in np.nonzero(evaluated)[0]:
+        if g in matched_gt:
+            i = int(np.nonzero(matches == g)[0][0])
+            kind = "green"
+        else:
+            i = int(np.argmin(errors[:, g]))
+            kind = "yellow" if errors[i, g] < coarse_fraction * diameter else "red"
+        tally.outcome[kind] += 1
+        pe = rust_core.pose_errors(R_est[i], t_est[i], R_gt[g], t_gt[g], model_points, symmetries)
+        tally.errors[kind].append((pe["te_sym"], pe["re_sym"]))
+        tally.uncertainty[kind].append(estimates[i].uncertainty)
+    return outcomes

@@ -1,0 +1,87 @@
+"""The pose estimators compared by validation, all on the same detections and the same geometry:
+
+- multi_view ("ours"): keypoint-level fusion over all views (rust_core.estimate_poses);
+- single_view: the same call with one view at a time;
+- pose_fusion: single-view poses moved to the world frame, clustered, best score kept (CosyPose-like
+  with known cameras).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+import rust_core
+from trainer.validate_config import FusionConfig
+
+
+@dataclass
+class Estimate:
+    R: np.ndarray  # model -> world
+    t: np.ndarray
+    confidence: float
+    uncertainty: float
+    rmse: float
+    inlier_fraction: float
+    views: list[int]  # the views whose detections produced it
+
+
+def fusion_params(f: FusionConfig) -> dict:
+    return {
+        "assoc_radius": f.assoc_radius_mm,
+        "iterations": f.ransac_iterations,
+        "top_k": f.top_k,
+        "seed": f.seed,
+        "views": f.views,
+        "cloud_keep_fraction": f.cloud_keep_fraction,
+        "max_corr_dist": f.icp_max_corr_dist_mm,
+        "max_points": f.icp_max_points,
+        "w_kp": f.w_kp,
+        "w_rmse": f.w_rmse,
+        "w_outlier": f.w_outlier,
+    }
+
+
+def multi_view(cameras: list[dict], detections: list[dict], keypoints: np.ndarray, model: rust_core.ModelIndex,
+               symmetries, params: dict) -> list[Estimate]:
+    if not detections:
+        return []
+    out = rust_core.estimate_poses(cameras, detections, keypoints, model, symmetries, **params)
+    return [
+        Estimate(
+            R=np.asarray(o["R"]), t=np.asarray(o["t"]), confidence=float(o["confidence"]),
+            uncertainty=float(o["uncertainty"]), rmse=float(o["rmse"]), inlier_fraction=float(o["inlier_fraction"]),
+            views=sorted({int(detections[i]["view"]) for i in o["detections"]}),
+        )
+        for o in out
+    ]
+
+
+def single_view(cameras: list[dict], detections: list[dict], keypoints, model, symmetries, params
+                ) -> dict[int, list[Estimate]]:
+    """Each view alone: its candidates, its heatmaps, its cloud."""
+    per_view: dict[int, list[Estimate]] = {}
+    for v, cam in enumerate(cameras):
+        dets = [{**d, "view": 0} for d in detections if d["view"] == v]
+        est = multi_view([cam], dets, keypoints, model, symmetries, params)
+        for e in est:
+            e.views = [v]
+        per_view[v] = est
+    return per_view
+
+
+def pose_fusion(per_view: dict[int, list[Estimate]], diameter: float, radius_fraction: float) -> list[Estimate]:
+    """Greedy clustering of world-frame single-view poses by position, best score first; each cluster
+    keeps its best-scored pose and records how many views supported it."""
+    pool = sorted((e for est in per_view.values() for e in est), key=lambda e: -e.confidence)
+    radius = radius_fraction * diameter
+    clusters: list[Estimate] = []
+    for e in pool:
+        for c in clusters:
+            if np.linalg.norm(e.t - c.t) < radius:
+                c.views = sorted(set(c.views) | set(e.views))
+                break
+        else:
+            clusters.append(Estimate(e.R, e.t, e.confidence, e.uncertainty, e.rmse, e.inlier_fraction, list(e.views)))
+    return clusters

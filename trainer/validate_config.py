@@ -1,0 +1,72 @@
+"""Config of `binsight validate` (`validate:` in the YAML presets) and of `binsight demo` (`demo:`)."""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import Field, model_validator
+
+from generator.config_base import Section
+
+
+class FusionConfig(Section):
+    """Parameters handed to rust_core.estimate_poses (see rust_core.pyi for their meaning)."""
+
+    assoc_radius_mm: float = Field(10.0, gt=0, le=500)
+    ransac_iterations: int = Field(300, ge=1, le=100_000)
+    top_k: int = Field(5, ge=1, le=50)
+    seed: int = Field(0, ge=0)
+    views: Literal["detected", "all"] = "detected"
+    cloud_keep_fraction: float = Field(0.7, gt=0, le=1)
+    icp_max_corr_dist_mm: float = Field(10.0, gt=0, le=200)
+    icp_max_points: int = Field(1000, ge=0)
+    w_kp: float = Field(1.0, ge=0)
+    w_rmse: float = Field(1.0, ge=0)
+    w_outlier: float = Field(2.0, ge=0)
+    # Voting pixels kept per detection (a deterministic subset): the cost is linear in votes.
+    max_pixels_per_detection: int = Field(300, ge=10, le=100_000)
+
+
+class OracleConfig(Section):
+    """Ground-truth heatmaps, votes and masks: the upper bound of the geometry."""
+
+    crop_size: int = Field(64, ge=16, le=256)
+    crop_pad: float = Field(0.15, ge=0, le=1)
+    heatmap_sigma_cells: float = Field(1.5, gt=0.1, le=20)
+    min_visib_fract: float = Field(0.1, ge=0, le=1)  # an instance the detector could see
+    min_px_visib: int = Field(30, ge=1)
+
+
+class ValidateConfig(Section):
+    split: Literal["test", "train_pbr"] = "test"
+    views: int = Field(0, ge=0, le=1024)  # views per scene used (the first V); 0 = all
+    max_scenes: int = Field(0, ge=0)  # 0 = all
+    # Evaluated objects: visible at least this much in the majority of the chosen views (the paper:
+    # less than 40% occluded in most views), i.e. the top layer.
+    min_visib_fract: float = Field(0.6, ge=0, le=1)
+    error: Literal["auto", "add", "adi"] = "auto"  # auto: ADD-S (adi) for symmetric parts
+    correct_fraction: float = Field(0.1, gt=0, le=1)  # of the diameter: green
+    coarse_fraction: float = Field(0.3, gt=0, le=2)  # below this: yellow; above: red
+    baselines: bool = True
+    views_curve: list[int] = [1, 2, 4, 8, 16]
+    pose_fusion_radius_fraction: float = Field(0.1, gt=0, le=1)  # cluster radius, of the diameter
+    min_confidence: float = Field(0.0, ge=0, le=1)  # estimates below are dropped before evaluation
+    report_scenes: int = Field(3, ge=0, le=1000)  # scenes with a contact sheet in the report
+    threads: int = Field(2, ge=1, le=256)
+    fusion: FusionConfig = FusionConfig()
+    oracle: OracleConfig = OracleConfig()
+
+    @model_validator(mode="after")
+    def _fractions(self) -> ValidateConfig:
+        if self.coarse_fraction <= self.correct_fraction:
+            raise ValueError("coarse_fraction must be greater than correct_fraction")
+        if any(v < 1 for v in self.views_curve):
+            raise ValueError("views_curve entries must be at least 1")
+        return self
+
+
+class DemoConfig(Section):
+    """`binsight demo`: sizes of the end-to-end run on an embedded part."""
+
+    train_scenes: int = Field(12, ge=1, le=100_000)
+    test_scenes: int = Field(3, ge=1, le=100_000)
