@@ -1,4 +1,5 @@
-"""The trainer's subcommands of `binsight`, registered by generator/cli.py."""
+"""The trainer's subcommands of `binsight`, registered by generator/cli.py (torch is imported lazily so
+`binsight --help` stays fast)."""
 
 from __future__ import annotations
 
@@ -6,5 +7,45 @@ import argparse
 from collections.abc import Callable
 
 
+def cmd_train(args: argparse.Namespace) -> int:
+    from generator.config import load_config
+    from trainer.train import train
+
+    # On --resume without --config/--set the run's own config is used; otherwise it must match it.
+    given = args.config is not None or bool(args.sets)
+    cfg = load_config(args.config, args.sets) if (given or not args.resume) else None
+    train(args.data, args.out, cfg, resume=args.resume)
+    return 0
+
+
+def cmd_export(args: argparse.Namespace) -> int:
+    from generator.config import load_config
+    from trainer.export import export_run
+
+    load_config(args.config, args.sets)  # validated for consistency; the run's own config is exported
+    export_run(args.run)
+    return 0
+
+
 def register(sub: argparse._SubParsersAction, common: Callable[[argparse.ArgumentParser], None]) -> None:
-    """Adds `train` and `export` (and later `validate`) to the `binsight` parser."""
+    """Adds `train` and `export` to the `binsight` parser."""
+    t = sub.add_parser(
+        "train",
+        help="train the detector and the keypoint network on a BOP dataset, then export them to ONNX",
+        description="Train on DIR/train_pbr (split by scene) into RUN: checkpoint.pt, metrics.json, metrics.png, "
+        "config.json, then keypoints.onnx, detector.onnx and model_card.json. Ctrl-C saves a checkpoint.",
+    )
+    t.add_argument("--data", required=True, metavar="DIR", help="BOP dataset (models/, train_pbr/)")
+    t.add_argument("--out", required=True, metavar="RUN", help="run folder")
+    t.add_argument("--resume", action="store_true", help="continue RUN/checkpoint.pt exactly")
+    common(t)
+    t.set_defaults(func=cmd_train)
+
+    e = sub.add_parser(
+        "export",
+        help="export RUN/checkpoint.pt to ONNX (detector.onnx, keypoints.onnx) and model_card.json",
+        description="Export a run's networks to ONNX (opset >= 17, dynamic batch) with the model card embedded.",
+    )
+    e.add_argument("--run", required=True, metavar="RUN", help="run folder written by `binsight train`")
+    common(e)
+    e.set_defaults(func=cmd_export)
