@@ -55,8 +55,7 @@ test-py: $(STAMPS)/ext
 test: lint test-rust test-py
 
 demo: $(STAMPS)/ext
-	$(VENV)/bin/binsight cad bracket --out out/demo
-	$(VENV)/bin/binsight check out/demo
+	$(VENV)/bin/binsight demo --config configs/demo.yaml --out out/demo
 
 bench-deps: $(STAMPS)/ext
 	@for p in $(DEB_BENCH); do \

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 from collections.abc import Callable
+from pathlib import Path
 
 from generator.errors import BinsightError
 
@@ -61,6 +62,26 @@ def cmd_generate(args: argparse.Namespace) -> int:
     return 0 if all(r.status != "failed" for r in reports) else 1
 
 
+def cmd_validate(args: argparse.Namespace) -> int:
+    from generator.config import load_config
+    from trainer.validate import validate
+
+    sets = list(args.sets)
+    cfg = load_config(args.config, sets)
+    validate(cfg, args.data, args.run, args.out, split=args.split, views=args.views, baselines=args.baselines,
+             oracle_only=args.oracle_only)
+    return 0
+
+
+def cmd_demo(args: argparse.Namespace) -> int:
+    from generator.config import load_config
+    from trainer.demo import run_demo
+
+    cfg = load_config(args.config, args.sets)
+    run_demo(cfg, args.out)
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     from generator import __version__
     from generator.parts import PARTS
@@ -99,6 +120,32 @@ def build_parser() -> argparse.ArgumentParser:
     _common(g)
     g.set_defaults(func=cmd_generate)
 
+    v = sub.add_parser(
+        "validate",
+        help="the whole pipeline on BOP test scenes, with single-view, pose-fusion and oracle baselines",
+        description="Detector -> keypoint net (onnxruntime) -> multi-view fusion -> RANSAC -> filtered ICP -> "
+        "confidence, scored like the paper's Table II; writes a BOP results CSV and REPORT/index.html.",
+    )
+    v.add_argument("--data", required=True, metavar="DIR", help="BOP dataset (from `binsight generate`)")
+    v.add_argument("--run", metavar="RUN", help="trained and exported run (from `binsight train` + `export`)")
+    v.add_argument("--out", required=True, metavar="REPORT", help="report folder")
+    v.add_argument("--split", choices=["test", "train_pbr"], help="default from config: validate.split (test)")
+    v.add_argument("--views", type=int, help="use the first V views of each scene (default: all)")
+    v.add_argument("--baselines", action=argparse.BooleanOptionalAction, default=None,
+                   help="also run single-view and pose-level fusion (default from config: on)")
+    v.add_argument("--oracle-only", action="store_true", help="only the ground-truth oracle (no network needed)")
+    _common(v)
+    v.set_defaults(func=cmd_validate)
+
+    d = sub.add_parser(
+        "demo",
+        help="end to end on an embedded part: generate, train, export, validate with baselines",
+        description="configs/demo.yaml by default. Resumable: re-running continues where it stopped.",
+    )
+    d.add_argument("--out", default="out/demo", metavar="DIR", help="DIR/data, DIR/run, DIR/report")
+    _common(d)
+    d.set_defaults(func=cmd_demo, config_default="configs/demo.yaml")
+
     k = sub.add_parser(
         "check",
         help="validate a BOP dataset folder with the Python and Rust readers",
@@ -118,6 +165,9 @@ def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     func: Callable[[argparse.Namespace], int] = args.func
+    if getattr(args, "config", None) is None and getattr(args, "config_default", None):
+        default = Path(__file__).resolve().parents[1] / args.config_default
+        args.config = str(default) if default.is_file() else None
     try:
         return func(args)
     except BinsightError as e:

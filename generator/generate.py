@@ -152,7 +152,7 @@ def build_scene(
     t_start = time.time()
     last_error = ""
     for attempt in range(g.retries + 1):
-        plan = plan_scene(g, scene_id, attempt, diameters, fixed_views).to_dict()
+        plan = plan_scene(g, scene_id, attempt, diameters, fixed_views, SPLITS.index(split)).to_dict()
         times = StageTimes()
         try:
             with atomic.staged_dir(final) as stage:

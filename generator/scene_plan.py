@@ -131,9 +131,15 @@ def load_view_file(path: str) -> list[CameraPlan]:
 
 
 def plan_scene(
-    cfg: GenerateConfig, scene_id: int, attempt: int, diameters: dict[int, float], fixed_views: list[CameraPlan] | None
+    cfg: GenerateConfig,
+    scene_id: int,
+    attempt: int,
+    diameters: dict[int, float],
+    fixed_views: list[CameraPlan] | None,
+    split_index: int = 0,
 ) -> ScenePlan:
-    seed = [cfg.seed, scene_id, attempt]
+    # The split is part of the seed: a test split never repeats the training scenes.
+    seed = [cfg.seed, split_index, scene_id, attempt]
     rng = np.random.default_rng(seed)
     b = cfg.bin
     inner = [float(x + rng.uniform(-b.jitter_mm, b.jitter_mm)) for x in b.inner_mm]

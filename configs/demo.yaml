@@ -1,0 +1,21 @@
+# `make demo` / `binsight demo`: the embedded zigzag bracket end to end on a 2-core CPU in about
+# 20 minutes. Images are half the sensor's size so the renders fit the budget; expect a weakly trained
+# network (see README), a strong oracle, and the full report.
+generate:
+  part: bracket
+  camera: {width: 320, height: 256, fx: 541.5, fy: 541.5}
+  view_plan: {views: 4}
+  parts: {count: [8, 12]}
+  render: {samples: 4}
+  stereo: {samples: 4}
+train:
+  progress: true
+  net: {width: 0.5, full_res_channels: 0, det_width: 0.25}
+  data: {det_width: 320, det_height: 256}
+  keypoints: {epochs: 12, batch_size: 16, warmup_steps: 50}
+  detector: {epochs: 12, batch_size: 8, warmup_steps: 30}
+validate:
+  views_curve: [1, 2, 4]
+demo:
+  train_scenes: 24
+  test_scenes: 3

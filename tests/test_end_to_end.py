@@ -1,0 +1,44 @@
+"""The whole pipeline on a tiny config: generate, train, export, validate with baselines. The tiny
+network is weak, but the oracle run proves the geometry end to end on rendered stereo data."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import rust_core
+
+from generator import bop_io
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def test_demo_pipeline_runs_writes_bop_results_and_the_oracle_is_right(tmp_path):
+    out = tmp_path / "demo"
+    r = subprocess.run(
+        [sys.executable, "-m", "generator.cli", "demo", "--config", str(REPO / "configs" / "ci_e2e.yaml"),
+         "--out", str(out)],
+        capture_output=True, text=True, timeout=1800,
+    )
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert "oracle" in r.stdout and "report:" in r.stdout
+    for f in ("keypoints.onnx", "detector.onnx", "model_card.json"):
+        assert (out / "run" / f).is_file()
+    csv = out / "report" / "results_ours.csv"
+    rows_py = bop_io.read_results_csv(csv)
+    rows_rs = rust_core.read_results_csv(csv)
+    assert len(rows_py) == len(rows_rs)
+    for a, b in zip(rows_py, rows_rs, strict=True):
+        assert np.array_equal(a["R"], b["R"]) and np.array_equal(a["t"], b["t"])
+        assert np.abs(a["R"].T @ a["R"] - np.eye(3)).max() < 1e-6
+    report = out / "report" / "index.html"
+    html = report.read_text()
+    for png in ("precision_recall.png", "uncertainty_histogram.png", "time_per_stage.png", "views_curve.png"):
+        assert png in html and (out / "report" / png).stat().st_size > 1000
+    summary = json.loads((out / "report" / "summary.json").read_text())
+    assert set(summary["methods"]) == {"single_view", "pose_fusion", "ours", "oracle"}
+    assert summary["evaluated_objects"] > 0
+    assert summary["methods"]["oracle"]["correct_detection_rate"] >= 0.95
