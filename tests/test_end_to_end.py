@@ -9,8 +9,8 @@ import sys
 from pathlib import Path
 
 import numpy as np
-import rust_core
 
+import rust_core
 from generator import bop_io
 
 REPO = Path(__file__).resolve().parents[1]
