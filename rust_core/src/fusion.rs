@@ -15,6 +15,7 @@
 use crate::camera::Camera;
 use crate::error::{CoreError, Result};
 use nalgebra::Vector3;
+use std::borrow::Cow;
 
 /// Image-to-heatmap mapping of a detection crop (see the module docs).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -25,18 +26,26 @@ pub struct CropBox {
     pub sy: f64,
 }
 
-/// The K keypoint probability maps of one detection, row-major `[k][row][col]`.
+/// The K keypoint probability maps of one detection, row-major `[k][row][col]`. The data is
+/// owned or borrowed (the Python binding reads a float32 numpy array in place).
 #[derive(Debug, Clone, PartialEq)]
-pub struct Heatmaps {
+pub struct Heatmaps<'a> {
     pub k: usize,
     pub h: usize,
     pub w: usize,
-    pub data: Vec<f32>,
+    pub data: Cow<'a, [f32]>,
     pub crop: CropBox,
 }
 
-impl Heatmaps {
-    pub fn new(k: usize, h: usize, w: usize, data: Vec<f32>, crop: CropBox) -> Result<Self> {
+impl<'a> Heatmaps<'a> {
+    pub fn new(
+        k: usize,
+        h: usize,
+        w: usize,
+        data: impl Into<Cow<'a, [f32]>>,
+        crop: CropBox,
+    ) -> Result<Self> {
+        let data = data.into();
         if k == 0 || h == 0 || w == 0 {
             return Err(CoreError::input(
                 "heatmaps",
@@ -49,7 +58,11 @@ impl Heatmaps {
                 "data length does not match (K, h, w)",
             ));
         }
-        if data.iter().any(|v| v.is_nan()) {
+        // Branch-free per chunk so that it vectorises (heatmaps are the bulk of the input).
+        if data
+            .chunks(256)
+            .any(|c| c.iter().fold(false, |acc, v| acc | v.is_nan()))
+        {
             return Err(CoreError::input("heatmaps", "NaN probability"));
         }
         let c = crop;
@@ -144,9 +157,9 @@ pub struct Candidate {
 
 /// A detection of one object in one view.
 #[derive(Debug, Clone, PartialEq)]
-pub struct Detection {
+pub struct Detection<'a> {
     pub view: usize,
-    pub heatmaps: Heatmaps,
+    pub heatmaps: Heatmaps<'a>,
     pub candidates: Vec<Candidate>,
 }
 
@@ -158,6 +171,73 @@ pub struct WorldCandidate {
     pub p: Vector3<f64>,
     pub pixel: u32,
     pub src: Vector3<f64>,
+}
+
+/// Checks detections against the cameras (view in range, one K for all, keypoint indices below
+/// K, finite candidates), with the errors of [`to_world`].
+pub fn check_detections(cams: &[Camera], dets: &[Detection<'_>]) -> Result<()> {
+    let k = dets.first().map(|d| d.heatmaps.k);
+    for (i, d) in dets.iter().enumerate() {
+        if d.view >= cams.len() {
+            return Err(CoreError::input(
+                format!("detections[{i}].view"),
+                format!("view {} but {} cameras", d.view, cams.len()),
+            ));
+        }
+        if Some(d.heatmaps.k) != k {
+            return Err(CoreError::input(
+                format!("detections[{i}].heatmaps"),
+                "all detections need the same K",
+            ));
+        }
+        // Fast pass first; the slow one below only runs to name the offending candidate.
+        let ok = d.candidates.iter().fold(true, |ok, c| {
+            ok & (c.kp < d.heatmaps.k) & c.p.iter().chain(c.src.iter()).all(|v| v.is_finite())
+        });
+        if ok {
+            continue;
+        }
+        for (j, c) in d.candidates.iter().enumerate() {
+            if c.kp >= d.heatmaps.k {
+                return Err(CoreError::input(
+                    format!("detections[{i}].kp_index"),
+                    format!(
+                        "candidate {j} has keypoint {} but K = {}",
+                        c.kp, d.heatmaps.k
+                    ),
+                ));
+            }
+            if !(c.p.iter().chain(c.src.iter()).all(|v| v.is_finite())) {
+                return Err(CoreError::input(
+                    format!("detections[{i}].candidates"),
+                    format!("candidate {j} is not finite"),
+                ));
+            }
+        }
+    }
+    Ok(())
+}
+
+/// World-frame robust centre of each detection's centre-keypoint (index K−1) votes and their
+/// number, as [`associate`] uses them; detections must have passed [`check_detections`].
+pub fn detection_centres(
+    cams: &[Camera],
+    dets: &[Detection<'_>],
+    radius: f64,
+) -> Vec<(Option<Vector3<f64>>, usize)> {
+    dets.iter()
+        .map(|d| {
+            let kc = d.heatmaps.k - 1;
+            let cam = &cams[d.view];
+            let votes: Vec<Vector3<f64>> = d
+                .candidates
+                .iter()
+                .filter(|c| c.kp == kc)
+                .map(|c| cam.to_world(&c.p))
+                .collect();
+            (robust_centre(&votes, radius), votes.len())
+        })
+        .collect()
 }
 
 /// Checks detections against the cameras and moves every candidate to the world frame.
@@ -267,24 +347,54 @@ pub fn associate(
     world: &[Vec<WorldCandidate>],
     radius: f64,
 ) -> Result<Vec<Group>> {
-    if !(radius > 0.0 && radius.is_finite()) {
-        return Err(CoreError::input(
-            "assoc_radius",
-            "must be a finite number > 0",
-        ));
-    }
+    check_radius(radius)?;
     if world.len() != dets.len() {
         return Err(CoreError::input(
             "detections",
             "world candidates do not match detections",
         ));
     }
-    let mut centres: Vec<(usize, Option<Vector3<f64>>, usize)> = Vec::with_capacity(dets.len());
-    for (i, wc) in world.iter().enumerate() {
-        let kc = dets[i].heatmaps.k - 1;
-        let votes: Vec<Vector3<f64>> = wc.iter().filter(|c| c.kp == kc).map(|c| c.p).collect();
-        centres.push((i, robust_centre(&votes, radius), votes.len()));
+    let centres = world
+        .iter()
+        .enumerate()
+        .map(|(i, wc)| {
+            let kc = dets[i].heatmaps.k - 1;
+            let votes: Vec<Vector3<f64>> = wc.iter().filter(|c| c.kp == kc).map(|c| c.p).collect();
+            (robust_centre(&votes, radius), votes.len())
+        })
+        .collect();
+    associate_centres(dets, centres, radius)
+}
+
+fn check_radius(radius: f64) -> Result<()> {
+    if !(radius > 0.0 && radius.is_finite()) {
+        return Err(CoreError::input(
+            "assoc_radius",
+            "must be a finite number > 0",
+        ));
     }
+    Ok(())
+}
+
+/// [`associate`] from each detection's (centre, number of centre votes), as
+/// [`detection_centres`] gives them.
+pub fn associate_centres(
+    dets: &[Detection<'_>],
+    centres: Vec<(Option<Vector3<f64>>, usize)>,
+    radius: f64,
+) -> Result<Vec<Group>> {
+    check_radius(radius)?;
+    if centres.len() != dets.len() {
+        return Err(CoreError::input(
+            "detections",
+            "centres do not match detections",
+        ));
+    }
+    let mut centres: Vec<(usize, Option<Vector3<f64>>, usize)> = centres
+        .into_iter()
+        .enumerate()
+        .map(|(i, (c, n))| (i, c, n))
+        .collect();
     // More votes first: a well-seen detection anchors its group. Ties keep input order.
     centres.sort_by(|a, b| b.2.cmp(&a.2).then(a.0.cmp(&b.0)));
     let mut groups: Vec<(Group, Vector3<f64>, f64)> = Vec::new();
@@ -371,7 +481,37 @@ impl std::str::FromStr for ViewMode {
 /// One view's contribution to U: its camera and, per heatmap, the world → cell map.
 struct Term<'a> {
     cam: usize,
-    maps: Vec<([[f64; 4]; 3], &'a Heatmaps)>,
+    maps: Vec<([[f64; 4]; 3], &'a Heatmaps<'a>)>,
+}
+
+/// Running state of one vote's U in [`Field::accumulate_term`].
+#[derive(Debug, Clone, Copy)]
+pub struct VoteAcc {
+    pub prod: f64,
+    pub log_acc: f64,
+    pub n: u32,
+}
+
+impl Default for VoteAcc {
+    fn default() -> Self {
+        VoteAcc {
+            prod: 1.0,
+            log_acc: 0.0,
+            n: 0,
+        }
+    }
+}
+
+impl VoteAcc {
+    /// (U, n) as [`Field::eval`] (scale `None`) or [`Field::eval_sampled`] returns them.
+    #[inline]
+    pub fn finish(&self, scale: Option<f64>) -> (f64, usize) {
+        let u = -(self.log_acc + self.prod.ln());
+        match scale {
+            None => (u, self.n as usize),
+            Some(s) => (u * s, (self.n as f64 * s).round() as usize),
+        }
+    }
 }
 
 /// The uncertainty field of one object: which (camera, heatmaps) pairs enter U.
@@ -387,7 +527,7 @@ impl<'a> Field<'a> {
     /// `group`: the object's detection indices.
     pub fn new(
         cams: &'a [Camera],
-        dets: &'a [Detection],
+        dets: &'a [Detection<'a>],
         group: &[usize],
         mode: ViewMode,
         eps: f64,
@@ -396,7 +536,7 @@ impl<'a> Field<'a> {
             return Err(CoreError::input("eps", "must be in (0, 1)"));
         }
         let mut terms = Vec::new();
-        let term = |v: usize, hms: Vec<&'a Heatmaps>| Term {
+        let term = |v: usize, hms: Vec<&'a Heatmaps<'a>>| Term {
             cam: v,
             maps: hms
                 .into_iter()
@@ -515,6 +655,98 @@ impl<'a> Field<'a> {
         let u = -(log_acc + prod.ln());
         let scale = t as f64 / max_terms as f64;
         (u * scale, (n as f64 * scale).round() as usize)
+    }
+
+    /// The terms [`Field::eval_sampled`] scores a vote of term `own` on, in its order, and the
+    /// scale it applies to (U, n) (`None`: all terms, unscaled, as [`Field::eval`]).
+    pub fn sampled_terms(&self, own: usize, max_terms: usize) -> (Vec<usize>, Option<f64>) {
+        let t = self.terms.len();
+        if max_terms == 0 || t <= max_terms {
+            ((0..t).collect(), None)
+        } else {
+            (
+                (0..max_terms)
+                    .map(|j| (own + j * t / max_terms) % t)
+                    .collect(),
+                Some(t as f64 / max_terms as f64),
+            )
+        }
+    }
+
+    /// One step of [`Field::eval`]'s loop for many points of keypoint `k` at once: multiplies
+    /// each point's running product by its probability (≥ ε) in term `term` and counts the view.
+    /// Going term by term over a batch keeps one heatmap in cache, and gives bit-identical
+    /// results to `eval` / `eval_sampled` when the terms come in [`Field::sampled_terms`] order.
+    pub fn accumulate_term(
+        &self,
+        term: usize,
+        k: usize,
+        pts: &[Vector3<f64>],
+        acc: &mut [VoteAcc],
+    ) {
+        let Some(t) = self.terms.get(term) else {
+            return;
+        };
+        let all = self.mode == ViewMode::AllViews;
+        if let ([(m, h)], false) = (t.maps.as_slice(), all) {
+            if k < h.k {
+                self.accumulate_one(m, h, k, pts, acc);
+                return;
+            }
+        }
+        let cam = &self.cams[t.cam];
+        for (p, a) in pts.iter().zip(acc.iter_mut()) {
+            if all && !cam.sees(p) {
+                continue;
+            }
+            a.n += 1;
+            let prob = self.term_prob(t, k, p);
+            a.prod *= if prob > self.eps { prob } else { self.eps };
+            if a.prod < 1e-280 {
+                a.log_acc += a.prod.ln();
+                a.prod = 1.0;
+            }
+        }
+    }
+
+    /// [`Field::accumulate_term`] for a term with a single heatmap (`Detected` mode): the same
+    /// arithmetic as `term_prob` + `sample_cell`, without branches on the data (a vote outside
+    /// the crop or behind the camera is a select, not a mispredicted jump).
+    fn accumulate_one(
+        &self,
+        m: &[[f64; 4]; 3],
+        h: &Heatmaps<'_>,
+        k: usize,
+        pts: &[Vector3<f64>],
+        acc: &mut [VoteAcc],
+    ) {
+        let (w, hh) = (h.w, h.h);
+        let plane = &h.data[k * hh * w..(k + 1) * hh * w];
+        let (wf, hf) = (w as f64, hh as f64);
+        let eps = self.eps;
+        for (p, a) in pts.iter().zip(acc.iter_mut()) {
+            let z = m[2][0] * p.x + m[2][1] * p.y + m[2][2] * p.z + m[2][3];
+            let iz = 1.0 / z;
+            let ca = (m[0][0] * p.x + m[0][1] * p.y + m[0][2] * p.z + m[0][3]) * iz;
+            let cb = (m[1][0] * p.x + m[1][1] * p.y + m[1][2] * p.z + m[1][3]) * iz;
+            // NaN (z = 0) fails these comparisons; `as usize` saturates, so indices stay valid.
+            let inside = z > 1e-9 && ca >= -0.5 && ca <= wf - 0.5 && cb >= -0.5 && cb <= hf - 0.5;
+            let ca = ca.clamp(0.0, wf - 1.0);
+            let cb = cb.clamp(0.0, hf - 1.0);
+            let (a0, b0) = ((ca as usize).min(w - 1), (cb as usize).min(hh - 1));
+            let (a1, b1) = ((a0 + 1).min(w - 1), (b0 + 1).min(hh - 1));
+            let (fa, fb) = (ca - a0 as f64, cb - b0 as f64);
+            let (r0, r1) = (b0 * w, b1 * w);
+            let top = plane[r0 + a0] as f64 * (1.0 - fa) + plane[r0 + a1] as f64 * fa;
+            let bot = plane[r1 + a0] as f64 * (1.0 - fa) + plane[r1 + a1] as f64 * fa;
+            let v = top * (1.0 - fb) + bot * fb;
+            a.n += 1;
+            a.prod *= if inside && v > eps { v } else { eps };
+            if a.prod < 1e-280 {
+                a.log_acc += a.prod.ln();
+                a.prod = 1.0;
+            }
+        }
     }
 
     #[inline]

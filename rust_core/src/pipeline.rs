@@ -2,10 +2,13 @@
 
 use crate::camera::Camera;
 use crate::error::{CoreError, Result};
-use crate::fusion::{associate, to_world, Detection, Field, ViewMode, WorldCandidate};
+use crate::fusion::{
+    associate_centres, check_detections, detection_centres, Detection, Field, ViewMode, VoteAcc,
+    WorldCandidate,
+};
 use crate::geom::{check_finite, Pose};
 use crate::icp::{icp, icp_stats, IcpParams, IcpResult, ModelIndex};
-use crate::ransac::{ransac, Hypothesis, RansacParams};
+use crate::ransac::{ransac_buckets, Hypothesis, RansacParams};
 use crate::score::{confidence, ScoreWeights};
 use nalgebra::Vector3;
 use rayon::prelude::*;
@@ -169,6 +172,170 @@ pub fn candidate_uncertainty(
     both.into_iter().unzip()
 }
 
+/// An object's votes laid out for the per-object stages: world points grouped by keypoint (in
+/// candidate order within a keypoint, i.e. the order of the group's candidates flattened), each
+/// keypoint's range split by detection, and each vote's source pixel.
+struct ObjectVotes {
+    /// World points, keypoint-major.
+    p: Vec<Vector3<f64>>,
+    /// `kp_start[k]..kp_start[k + 1]`: the votes of keypoint k.
+    kp_start: Vec<usize>,
+    /// `seg[k * group_len + pos]`: the range of keypoint k's votes cast by the group's detection
+    /// `pos`.
+    seg: Vec<(usize, usize)>,
+    /// Per candidate in flattened order: its index in `p`, and its source id.
+    soa_of: Vec<u32>,
+    src_of: Vec<u32>,
+    /// Per source (detection, pixel) in (group position, pixel) order: its measured world point.
+    src_pts: Vec<Vector3<f64>>,
+}
+
+impl ObjectVotes {
+    fn new(cams: &[Camera], dets: &[Detection<'_>], group: &[usize], k: usize) -> Self {
+        let gl = group.len();
+        let mut count = vec![0usize; k * gl];
+        let mut n = 0;
+        for (pos, &d) in group.iter().enumerate() {
+            for c in &dets[d].candidates {
+                count[c.kp * gl + pos] += 1;
+            }
+            n += dets[d].candidates.len();
+        }
+        let mut seg = Vec::with_capacity(k * gl);
+        let mut kp_start = Vec::with_capacity(k + 1);
+        let mut at = 0;
+        for kp in 0..k {
+            kp_start.push(at);
+            for pos in 0..gl {
+                seg.push((at, at + count[kp * gl + pos]));
+                at += count[kp * gl + pos];
+            }
+        }
+        kp_start.push(at);
+        let mut cursor: Vec<usize> = seg.iter().map(|s| s.0).collect();
+        let mut p = vec![Vector3::zeros(); n];
+        let mut soa_of = Vec::with_capacity(n);
+        let mut src_of = Vec::with_capacity(n);
+        let mut src_pts = Vec::new();
+        let mut runs: Vec<(u32, u32)> = Vec::new();
+        let mut run_id: Vec<u32> = Vec::new();
+        for (pos, &d) in group.iter().enumerate() {
+            let cam = &cams[dets[d].view];
+            let cs = &dets[d].candidates;
+            for c in cs {
+                let slot = &mut cursor[c.kp * gl + pos];
+                p[*slot] = cam.to_world(&c.p);
+                soa_of.push(*slot as u32);
+                *slot += 1;
+            }
+            // Sources: runs of equal pixels (a dense detection's rows), sorted by (pixel, first
+            // candidate), equal pixels merged; a source's point is its first candidate's.
+            runs.clear();
+            let mut run_of = Vec::with_capacity(cs.len());
+            for (i, c) in cs.iter().enumerate() {
+                if runs.last().is_none_or(|r| r.0 != c.pixel) {
+                    runs.push((c.pixel, i as u32));
+                }
+                run_of.push((runs.len() - 1) as u32);
+            }
+            let mut order: Vec<u32> = (0..runs.len() as u32).collect();
+            order.sort_unstable_by_key(|&r| runs[r as usize]);
+            run_id.clear();
+            run_id.resize(runs.len(), 0);
+            let mut last_pixel = None;
+            for &r in &order {
+                let (pixel, first) = runs[r as usize];
+                if last_pixel != Some(pixel) {
+                    src_pts.push(cam.to_world(&cs[first as usize].src));
+                    last_pixel = Some(pixel);
+                }
+                run_id[r as usize] = (src_pts.len() - 1) as u32;
+            }
+            src_of.extend(run_of.iter().map(|&r| run_id[r as usize]));
+        }
+        ObjectVotes {
+            p,
+            kp_start,
+            seg,
+            soa_of,
+            src_of,
+            src_pts,
+        }
+    }
+
+    /// (U, U/n) of every vote (keypoint-major), as [`candidate_uncertainty`] computes them:
+    /// per keypoint and detection, the views one by one over all its votes (one heatmap in cache
+    /// at a time), multiplied in `eval_sampled`'s order, so bit-identical to it.
+    fn uncertainty(&self, field: &Field<'_>, owns: &[usize], max_views: usize) -> Vec<(f64, f64)> {
+        let nle = field.neg_log_eps();
+        let gl = owns.len();
+        let terms: Vec<(Vec<usize>, Option<f64>)> = owns
+            .iter()
+            .map(|&o| field.sampled_terms(o, max_views))
+            .collect();
+        let mut out = vec![(0.0, 0.0); self.p.len()];
+        if terms.iter().all(|(_, scale)| scale.is_none()) {
+            // Every vote is scored on every term, in term order: per keypoint, term by term over
+            // all its votes, so that one heatmap stays in cache while the votes stream past.
+            let nt = field.num_terms();
+            let mut rest: &mut [(f64, f64)] = &mut out;
+            let mut jobs = Vec::with_capacity(self.kp_start.len());
+            for (kp, w) in self.kp_start.windows(2).enumerate() {
+                let (head, tail) = rest.split_at_mut(w[1] - w[0]);
+                rest = tail;
+                jobs.push((kp, &self.p[w[0]..w[1]], head));
+            }
+            jobs.into_par_iter().for_each(|(kp, pts, out)| {
+                let mut acc = vec![VoteAcc::default(); pts.len()];
+                for t in 0..nt {
+                    field.accumulate_term(t, kp, pts, &mut acc);
+                }
+                for (o, a) in out.iter_mut().zip(&acc) {
+                    let (u, n) = a.finish(None);
+                    *o = (u, if n > 0 { u / n as f64 } else { nle });
+                }
+            });
+            return out;
+        }
+        let mut rest: &mut [(f64, f64)] = &mut out;
+        let mut jobs = Vec::with_capacity(self.seg.len());
+        for (si, &(a, b)) in self.seg.iter().enumerate() {
+            let (head, tail) = rest.split_at_mut(b - a);
+            rest = tail;
+            if a < b {
+                jobs.push((si / gl, si % gl, &self.p[a..b], head));
+            }
+        }
+        jobs.into_par_iter().for_each(|(kp, pos, pts, out)| {
+            let mut acc = vec![VoteAcc::default(); pts.len()];
+            let (ts, scale) = &terms[pos];
+            for &t in ts {
+                field.accumulate_term(t, kp, pts, &mut acc);
+            }
+            for (o, a) in out.iter_mut().zip(&acc) {
+                let (u, n) = a.finish(*scale);
+                *o = (u, if n > 0 { u / n as f64 } else { nle });
+            }
+        });
+        out
+    }
+
+    /// [`object_cloud`] of these votes from their U/n (keypoint-major): the same points, order
+    /// and sums.
+    fn cloud(&self, u_norm: &[f64]) -> ObjectCloud {
+        let mut sum = vec![0.0; self.src_pts.len()];
+        let mut cnt = vec![0usize; self.src_pts.len()];
+        for (&soa, &src) in self.soa_of.iter().zip(&self.src_of) {
+            sum[src as usize] += u_norm[soa as usize];
+            cnt[src as usize] += 1;
+        }
+        ObjectCloud {
+            points: self.src_pts.clone(),
+            uncertainty: sum.iter().zip(&cnt).map(|(s, &n)| s / n as f64).collect(),
+        }
+    }
+}
+
 /// Runs the method on one scene for one object type. Objects whose group yields no pose (too
 /// few keypoints with candidates, no rigid sample) are left out of the result.
 pub fn estimate_poses(
@@ -196,24 +363,38 @@ pub fn estimate_poses(
     p.ransac.validate()?;
     p.icp.validate()?;
     p.weights.validate()?;
-    let world = to_world(cams, dets)?;
-    let groups = associate(dets, &world, p.assoc_radius)?;
+    check_detections(cams, dets)?;
+    if !(p.assoc_radius > 0.0 && p.assoc_radius.is_finite()) {
+        return Err(CoreError::input(
+            "assoc_radius",
+            "must be a finite number > 0",
+        ));
+    }
+    let centres = detection_centres(cams, dets, p.assoc_radius);
+    let groups = associate_centres(dets, centres, p.assoc_radius)?;
     let results: Vec<Result<Option<ObjectEstimate>>> = groups
         .par_iter()
         .map(|g| {
             let field = Field::new(cams, dets, &g.detections, p.views, p.eps)?;
-            let cands: Vec<WorldCandidate> = g
+            let votes = ObjectVotes::new(cams, dets, &g.detections, model_kps.len());
+            let owns: Vec<usize> = g
                 .detections
                 .iter()
-                .flat_map(|&d| world[d].iter().copied())
+                .enumerate()
+                .map(|(pos, &d)| field.term_of(dets[d].view, pos))
                 .collect();
-            let (u, u_norm) =
-                candidate_uncertainty(&field, dets, &g.detections, &cands, p.max_uncertainty_views);
-            let hyps = ransac(&field, &cands, &u, model_kps, syms, &p.ransac)?;
+            let un = votes.uncertainty(&field, &owns, p.max_uncertainty_views);
+            let (u, u_norm): (Vec<f64>, Vec<f64>) = un.into_iter().unzip();
+            let buckets: Vec<(&[Vector3<f64>], &[f64])> = votes
+                .kp_start
+                .windows(2)
+                .map(|w| (&votes.p[w[0]..w[1]], &u[w[0]..w[1]]))
+                .collect();
+            let hyps = ransac_buckets(&field, &buckets, model_kps, syms, &p.ransac)?;
             if hyps.is_empty() {
                 return Ok(None);
             }
-            let cloud = object_cloud(&cands, &u_norm);
+            let cloud = votes.cloud(&u_norm);
             let filtered = filter_cloud(&cloud, p.cloud_keep_fraction, p.cloud_max_uncertainty)?;
             let n_icp = if p.icp_hypotheses == 0 {
                 hyps.len()
@@ -277,9 +458,10 @@ pub fn estimate_poses(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::fusion::Candidate;
+    use crate::fusion::{associate, to_world, Candidate};
     use crate::geom::Rng;
     use crate::metrics::{add, re, te};
+    use crate::ransac::ransac;
     use crate::synth;
 
     fn ransac_of_scene(
@@ -475,6 +657,56 @@ mod tests {
         assert!(estimate_poses(&cams, &same, &m.keypoints, &model, &[], &pp)
             .unwrap()
             .is_empty());
+    }
+
+    #[test]
+    fn batched_votes_match_per_candidate_evaluation_bit_for_bit() {
+        let mut rng = Rng::new(6);
+        let m = synth::model(&mut rng);
+        let gts = [
+            synth::pose(0.3, Vector3::new(-60.0, 0.0, 20.0)),
+            synth::pose(2.0, Vector3::new(70.0, 10.0, 20.0)),
+        ];
+        let cams = synth::cameras(12, Vector3::new(0.0, 0.0, 20.0));
+        let mut dets = synth::detections(&mut rng, &cams, &m, &gts, &synth::SceneSpec::default());
+        // A repeated pixel in another row: merged into one source, as object_cloud does.
+        let px = dets[0].candidates[0].pixel;
+        for c in dets[0].candidates.iter_mut().skip(40).take(3) {
+            c.pixel = px;
+        }
+        let k = m.keypoints.len();
+        let world = to_world(&cams, &dets).unwrap();
+        let groups = associate(&dets, &world, 10.0).unwrap();
+        for g in &groups {
+            let cands: Vec<_> = g
+                .detections
+                .iter()
+                .flat_map(|&d| world[d].iter().copied())
+                .collect();
+            let votes = ObjectVotes::new(&cams, &dets, &g.detections, k);
+            for mode in [ViewMode::Detected, ViewMode::AllViews] {
+                let field = Field::new(&cams, &dets, &g.detections, mode, 1e-4).unwrap();
+                let owns: Vec<usize> = g
+                    .detections
+                    .iter()
+                    .enumerate()
+                    .map(|(pos, &d)| field.term_of(dets[d].view, pos))
+                    .collect();
+                for max_views in [0, 5, 8] {
+                    let (u, un) =
+                        candidate_uncertainty(&field, &dets, &g.detections, &cands, max_views);
+                    let fast = votes.uncertainty(&field, &owns, max_views);
+                    for (i, c) in cands.iter().enumerate() {
+                        let j = votes.soa_of[i] as usize;
+                        assert_eq!(votes.p[j], c.p);
+                        assert_eq!(fast[j], (u[i], un[i]), "{mode:?} {max_views} {i}");
+                        assert!(votes.kp_start[c.kp] <= j && j < votes.kp_start[c.kp + 1]);
+                    }
+                    let fu: Vec<f64> = fast.iter().map(|v| v.1).collect();
+                    assert_eq!(votes.cloud(&fu), object_cloud(&cands, &un));
+                }
+            }
+        }
     }
 
     #[test]

@@ -17,6 +17,7 @@ use numpy::{PyArray1, PyArrayMethods, PyReadonlyArrayDyn, PyUntypedArrayMethods}
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList};
+use std::borrow::Cow;
 use std::collections::HashSet;
 
 fn err(msg: impl Into<String>) -> PyErr {
@@ -46,16 +47,16 @@ fn shaped(
     Ok((d, s))
 }
 
-/// Heatmaps as float32 without a float64 round trip: they are the bulk of a detection and a
-/// network hands them over as float32 anyway.
-fn f32_array(obj: &Bound<'_, PyAny>, name: &str) -> PyResult<(Vec<f32>, Vec<usize>)> {
+/// Heatmaps as a C-contiguous float32 array, without a float64 round trip and without a copy when
+/// they already are one (as a network returns them): they are the bulk of a detection. The
+/// pipeline reads them in place, with the GIL released; the caller must not modify them from
+/// another thread meanwhile (as with any buffer handed to a native library).
+fn f32_view<'py>(obj: &Bound<'py, PyAny>, name: &str) -> PyResult<PyReadonlyArrayDyn<'py, f32>> {
     let np = PyModule::import(obj.py(), "numpy")?;
     let arr = np
         .call_method1("ascontiguousarray", (obj, "float32"))
         .map_err(|e| err(format!("{name}: not an array of numbers ({e})")))?;
-    let ro: PyReadonlyArrayDyn<'_, f32> = arr.extract()?;
-    let shape = ro.shape().to_vec();
-    Ok((ro.as_slice()?.to_vec(), shape))
+    arr.extract()
 }
 
 fn finite(v: &[f64], name: &str) -> PyResult<()> {
@@ -314,14 +315,40 @@ fn cameras(obj: &Bound<'_, PyAny>) -> PyResult<Vec<Camera>> {
     Ok(out)
 }
 
-fn detection(obj: &Bound<'_, PyAny>, ctx: &str) -> PyResult<Detection> {
+/// `obj` as a C-contiguous float64 array, read in place when it already is one (no copy).
+fn f64_view<'py>(obj: &Bound<'py, PyAny>, name: &str) -> PyResult<PyReadonlyArrayDyn<'py, f64>> {
+    let np = PyModule::import(obj.py(), "numpy")?;
+    let arr = np
+        .call_method1("ascontiguousarray", (obj, "float64"))
+        .map_err(|e| err(format!("{name}: not an array of numbers ({e})")))?;
+    arr.extract()
+}
+
+/// Whether every value is finite; branch-free per chunk so that it vectorises.
+fn all_finite(v: &[f64]) -> bool {
+    !v.chunks(64)
+        .any(|c| c.iter().fold(false, |acc, x| acc | !x.is_finite()))
+}
+
+/// A detection as read from Python: the heatmaps stay in their (float32, C-contiguous) numpy
+/// array and are read in place, the candidates are parsed. [`as_detections`] borrows them.
+struct DetInput<'py> {
+    view: usize,
+    heatmaps: PyReadonlyArrayDyn<'py, f32>,
+    shape: (usize, usize, usize),
+    crop: CropBox,
+    candidates: Vec<Candidate>,
+}
+
+fn detection<'py>(obj: &Bound<'py, PyAny>, ctx: &str) -> PyResult<DetInput<'py>> {
     let d = obj
         .cast::<PyDict>()
         .map_err(|_| err(format!("{ctx}: expected a dict")))?;
     let view: usize = key(d, &["view"], ctx)?
         .extract()
         .map_err(|_| err(format!("{ctx}.view: expected an integer >= 0")))?;
-    let (hd, hs) = f32_array(&key(d, &["heatmaps"], ctx)?, &format!("{ctx}.heatmaps"))?;
+    let hm = f32_view(&key(d, &["heatmaps"], ctx)?, &format!("{ctx}.heatmaps"))?;
+    let hs = hm.shape().to_vec();
     if hs.len() != 3 {
         return Err(err(format!(
             "{ctx}.heatmaps: expected shape (K, h, w), got {hs:?}"
@@ -340,11 +367,15 @@ fn detection(obj: &Bound<'_, PyAny>, ctx: &str) -> PyResult<Detection> {
         sy: cd[3],
     };
     let k = hs[0];
-    let heatmaps =
-        Heatmaps::new(k, hs[1], hs[2], hd, crop).map_err(|e| err(format!("{ctx}: {e}")))?;
-    let (pd, ps) = f64_array(&key(d, &["candidates"], ctx)?, &format!("{ctx}.candidates"))?;
+    // Validation only (shape, NaN, crop); `as_detections` builds the borrowing value.
+    Heatmaps::new(k, hs[1], hs[2], hm.as_slice()?, crop).map_err(|e| err(format!("{ctx}: {e}")))?;
+    let cand = f64_view(&key(d, &["candidates"], ctx)?, &format!("{ctx}.candidates"))?;
+    let ps = cand.shape().to_vec();
+    let pd = cand.as_slice()?;
     let src = pts(&key(d, &["points"], ctx)?, &format!("{ctx}.points"))?;
-    finite(&pd, &format!("{ctx}.candidates"))?;
+    if !all_finite(pd) {
+        return Err(err(format!("{ctx}.candidates: non-finite value")));
+    }
     let mut candidates = Vec::new();
     match ps.as_slice() {
         // Dense: one row per source pixel, K candidates each.
@@ -370,16 +401,15 @@ fn detection(obj: &Bound<'_, PyAny>, ctx: &str) -> PyResult<Detection> {
                     pixels.len()
                 )));
             }
-            for row in 0..*p {
-                for kp in 0..k {
-                    let o = (row * k + kp) * 3;
-                    candidates.push(Candidate {
-                        kp,
-                        p: Vector3::new(pd[o], pd[o + 1], pd[o + 2]),
-                        pixel: pixels[row] as u32,
-                        src: src[row],
-                    });
-                }
+            candidates.reserve_exact(p * k);
+            for (row, vals) in pd.chunks_exact(3 * k).enumerate() {
+                let (pixel, src) = (pixels[row] as u32, src[row]);
+                candidates.extend(vals.chunks_exact(3).enumerate().map(|(kp, v)| Candidate {
+                    kp,
+                    p: Vector3::new(v[0], v[1], v[2]),
+                    pixel,
+                    src,
+                }));
             }
         }
         // Flat: one row per candidate with its keypoint index, pixel and source point.
@@ -399,6 +429,7 @@ fn detection(obj: &Bound<'_, PyAny>, ctx: &str) -> PyResult<Detection> {
                     "{ctx}: candidates, kp_index, pixels and points need {n} rows each"
                 )));
             }
+            candidates.reserve_exact(*n);
             for i in 0..*n {
                 candidates.push(Candidate {
                     kp: kps[i],
@@ -415,17 +446,40 @@ fn detection(obj: &Bound<'_, PyAny>, ctx: &str) -> PyResult<Detection> {
             )))
         }
     }
-    Ok(Detection {
+    Ok(DetInput {
         view,
-        heatmaps,
+        heatmaps: hm,
+        shape: (k, hs[1], hs[2]),
+        crop,
         candidates,
     })
 }
 
-fn detections(obj: &Bound<'_, PyAny>) -> PyResult<Vec<Detection>> {
+fn detections<'py>(obj: &Bound<'py, PyAny>) -> PyResult<Vec<DetInput<'py>>> {
     let mut out = Vec::new();
     for (i, d) in obj.try_iter()?.enumerate() {
         out.push(detection(&d?, &format!("detections[{i}]"))?);
+    }
+    Ok(out)
+}
+
+/// The detections, their heatmaps borrowed from the numpy arrays (validated in `detection`).
+/// The candidates are moved out of `inputs`, which must not be used again for them.
+fn as_detections<'a>(inputs: &'a mut [DetInput<'_>]) -> PyResult<Vec<Detection<'a>>> {
+    let mut out = Vec::with_capacity(inputs.len());
+    for d in inputs.iter_mut() {
+        let (k, h, w) = d.shape;
+        out.push(Detection {
+            view: d.view,
+            heatmaps: Heatmaps {
+                k,
+                h,
+                w,
+                data: Cow::Borrowed(d.heatmaps.as_slice()?),
+                crop: d.crop,
+            },
+            candidates: std::mem::take(&mut d.candidates),
+        });
     }
     Ok(out)
 }
@@ -696,7 +750,8 @@ fn associate_detections<'py>(
     assoc_radius: f64,
 ) -> PyResult<Bound<'py, PyList>> {
     let cams = self::cameras(cameras)?;
-    let dets = self::detections(detections)?;
+    let mut inputs = self::detections(detections)?;
+    let dets = as_detections(&mut inputs)?;
     let world = fusion::to_world(&cams, &dets).map_err(to_py)?;
     let groups = fusion::associate(&dets, &world, assoc_radius).map_err(to_py)?;
     let out = PyList::empty(py);
@@ -728,7 +783,8 @@ fn keypoint_uncertainty<'py>(
     views: &str,
 ) -> PyResult<Bound<'py, PyDict>> {
     let cams = self::cameras(cameras)?;
-    let dets = self::detections(detections)?;
+    let mut inputs = self::detections(detections)?;
+    let dets = as_detections(&mut inputs)?;
     let g = group_of(group, dets.len())?;
     let p = pts(points, "points")?;
     let k_max = dets.first().map_or(0, |d| d.heatmaps.k);
@@ -775,7 +831,8 @@ fn ransac_pose<'py>(
     kwargs: Option<&Bound<'py, PyDict>>,
 ) -> PyResult<Bound<'py, PyList>> {
     let cams = self::cameras(cameras)?;
-    let dets = self::detections(detections)?;
+    let mut inputs = self::detections(detections)?;
+    let dets = as_detections(&mut inputs)?;
     let g = group_of(group, dets.len())?;
     let kps = pts(model_keypoints, "model_keypoints")?;
     let mut kw = Kw::new(kwargs);
@@ -814,7 +871,8 @@ fn estimate_poses<'py>(
     kwargs: Option<&Bound<'py, PyDict>>,
 ) -> PyResult<Bound<'py, PyList>> {
     let cams = self::cameras(cameras)?;
-    let dets = self::detections(detections)?;
+    let mut inputs = self::detections(detections)?;
+    let dets = as_detections(&mut inputs)?;
     let kps = pts(model_keypoints, "model_keypoints")?;
     let b = PipelineParams::default();
     let mut kw = Kw::new(kwargs);

@@ -10,7 +10,7 @@
 //! distinct ones returned, best first.
 
 use crate::error::{CoreError, Result};
-use crate::fusion::{Field, WorldCandidate};
+use crate::fusion::{Field, VoteAcc, WorldCandidate};
 use crate::geom::{rotation_distance, Pose, Rng};
 use crate::kabsch::kabsch;
 use nalgebra::Vector3;
@@ -135,17 +135,8 @@ pub fn ransac(
     syms: &[Pose],
     p: &RansacParams,
 ) -> Result<Vec<Hypothesis>> {
-    p.validate()?;
+    check_inputs(model_kps, p)?;
     let k = model_kps.len();
-    if k < 3 {
-        return Err(CoreError::input(
-            "model_keypoints",
-            "need at least 3 model keypoints",
-        ));
-    }
-    crate::geom::check_finite(model_kps, "model_keypoints")?;
-    kabsch(model_kps, model_kps, None)
-        .map_err(|_| CoreError::input("model_keypoints", "model keypoints are collinear"))?;
     if cand_u.len() != cands.len() {
         return Err(CoreError::input(
             "cand_u",
@@ -158,38 +149,107 @@ pub fn ransac(
             format!("keypoint {} but {k} model keypoints", c.kp),
         ));
     }
-    // Per keypoint: candidates sorted by U, truncated, with the cumulative sampling weights.
+    // One pass to bucket the candidates by keypoint (not one scan per keypoint).
+    let mut bp: Vec<Vec<Vector3<f64>>> = vec![Vec::new(); k];
+    let mut bu: Vec<Vec<f64>> = vec![Vec::new(); k];
+    for (c, &u) in cands.iter().zip(cand_u) {
+        bp[c.kp].push(c.p);
+        bu[c.kp].push(u);
+    }
+    let buckets: Vec<(&[Vector3<f64>], &[f64])> = bp
+        .iter()
+        .zip(&bu)
+        .map(|(p, u)| (p.as_slice(), u.as_slice()))
+        .collect();
+    ransac_core(field, &buckets, model_kps, syms, p)
+}
+
+fn check_inputs(model_kps: &[Vector3<f64>], p: &RansacParams) -> Result<()> {
+    p.validate()?;
+    if model_kps.len() < 3 {
+        return Err(CoreError::input(
+            "model_keypoints",
+            "need at least 3 model keypoints",
+        ));
+    }
+    crate::geom::check_finite(model_kps, "model_keypoints")?;
+    kabsch(model_kps, model_kps, None)
+        .map_err(|_| CoreError::input("model_keypoints", "model keypoints are collinear"))?;
+    Ok(())
+}
+
+/// f64 → u64 with the order of `f64::total_cmp`.
+#[inline]
+fn total_key(v: f64) -> u64 {
+    let b = v.to_bits() as i64;
+    ((b ^ ((((b >> 63) as u64) >> 1) as i64)) as u64) ^ (1 << 63)
+}
+
+/// [`ransac`] from the candidates already bucketed by keypoint: `buckets[k]` = (points, U) of
+/// keypoint k's candidates, in candidate order (ties in U keep that order).
+pub fn ransac_buckets(
+    field: &Field<'_>,
+    buckets: &[(&[Vector3<f64>], &[f64])],
+    model_kps: &[Vector3<f64>],
+    syms: &[Pose],
+    p: &RansacParams,
+) -> Result<Vec<Hypothesis>> {
+    check_inputs(model_kps, p)?;
+    if buckets.len() != model_kps.len() {
+        return Err(CoreError::input(
+            "kp_index",
+            "one candidate bucket per model keypoint required",
+        ));
+    }
+    if let Some((pts, u)) = buckets.iter().find(|(pts, u)| pts.len() != u.len()) {
+        return Err(CoreError::input(
+            "cand_u",
+            format!("{} uncertainties for {} candidates", u.len(), pts.len()),
+        ));
+    }
+    ransac_core(field, buckets, model_kps, syms, p)
+}
+
+fn ransac_core(
+    field: &Field<'_>,
+    buckets: &[(&[Vector3<f64>], &[f64])],
+    model_kps: &[Vector3<f64>],
+    syms: &[Pose],
+    p: &RansacParams,
+) -> Result<Vec<Hypothesis>> {
+    let k = model_kps.len();
+    // Per keypoint: candidates sorted by U (ties by candidate order), truncated, with the
+    // cumulative sampling weights. Sorting (key, index) pairs: no indirection per comparison.
     let mut per: Vec<PerKp> = Vec::with_capacity(k);
     let mut all_pts: Vec<Vec<Vector3<f64>>> = Vec::with_capacity(k);
-    // One pass to bucket the candidates by keypoint (not one scan per keypoint).
-    let mut buckets: Vec<Vec<usize>> = vec![Vec::new(); k];
-    for (i, c) in cands.iter().enumerate() {
-        if cand_u[i].is_finite() {
-            buckets[c.kp].push(i);
-        }
-    }
-    for mut idx in buckets {
-        idx.sort_by(|&a, &b| cand_u[a].total_cmp(&cand_u[b]).then(a.cmp(&b)));
+    for &(pts, us) in buckets {
+        let mut idx: Vec<(u64, u32)> = us
+            .iter()
+            .enumerate()
+            .filter(|(_, u)| u.is_finite())
+            .map(|(i, &u)| (total_key(u), i as u32))
+            .collect();
+        idx.sort_unstable();
         let n_lo = if p.lo_max_candidates == 0 {
             idx.len()
         } else {
             p.lo_max_candidates.min(idx.len())
         };
-        all_pts.push(idx[..n_lo].iter().map(|&i| cands[i].p).collect());
+        all_pts.push(idx[..n_lo].iter().map(|&(_, i)| pts[i as usize]).collect());
         if p.max_candidates > 0 {
             idx.truncate(p.max_candidates);
         }
-        let umin = idx.first().map_or(0.0, |&i| cand_u[i]);
+        let umin = idx.first().map_or(0.0, |&(_, i)| us[i as usize]);
         let mut acc = 0.0;
         let cdf = idx
             .iter()
-            .map(|&i| {
-                acc += (-(cand_u[i] - umin) / p.temperature).exp();
+            .map(|&(_, i)| {
+                acc += (-(us[i as usize] - umin) / p.temperature).exp();
                 acc
             })
             .collect();
         per.push(PerKp {
-            pts: idx.iter().map(|&i| cands[i].p).collect(),
+            pts: idx.iter().map(|&(_, i)| pts[i as usize]).collect(),
             cdf,
         });
     }
@@ -201,7 +261,7 @@ pub fn ransac(
         let kw: Vec<Vector3<f64>> = model_kps.iter().map(|o| pose.apply(o)).collect();
         field.pose_uncertainty(&kw)
     };
-    let raw: Vec<(f64, usize, Pose)> = (0..p.iterations)
+    let samples: Vec<(usize, Pose)> = (0..p.iterations)
         .into_par_iter()
         .filter_map(|it| {
             let mut rng = Rng::stream(p.seed, it as u64);
@@ -229,11 +289,33 @@ pub fn ransac(
                 }
             }
             let pose = kabsch(&o, &q, None).ok()?;
-            let (s, _) = score_of(&pose);
-            Some((s, it, pose))
+            Some((it, pose))
         })
         .collect();
-    let mut raw = raw;
+    // Σ_k U_k of every sample, scored per keypoint and view over all samples at once (one
+    // heatmap in cache at a time); the same arithmetic, in the same order, as `score_of`.
+    let per_kp: Vec<Vec<f64>> = (0..k)
+        .into_par_iter()
+        .map(|kp| {
+            let pts: Vec<Vector3<f64>> = samples
+                .iter()
+                .map(|(_, pose)| pose.apply(&model_kps[kp]))
+                .collect();
+            let mut acc = vec![VoteAcc::default(); pts.len()];
+            for t in 0..field.num_terms() {
+                field.accumulate_term(t, kp, &pts, &mut acc);
+            }
+            acc.iter().map(|a| a.finish(None).0).collect()
+        })
+        .collect();
+    let mut raw: Vec<(f64, usize, Pose)> = samples
+        .iter()
+        .enumerate()
+        .map(|(i, &(it, pose))| {
+            let s = per_kp.iter().fold(0.0, |s, u| s + u[i]);
+            (s, it, pose)
+        })
+        .collect();
     raw.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
     let rot = p.nms_rotation_deg.to_radians();
     let mut kept: Vec<Pose> = Vec::new();

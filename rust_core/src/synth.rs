@@ -81,7 +81,7 @@ pub fn detections(
     m: &Model,
     poses: &[Pose],
     spec: &SceneSpec,
-) -> Vec<Detection> {
+) -> Vec<Detection<'static>> {
     let mut out = Vec::new();
     for (vi, cam) in cams.iter().enumerate() {
         for gt in poses {
