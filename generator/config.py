@@ -119,6 +119,7 @@ class PhysicsConfig(Section):
     friction: float = Field(0.5, ge=0, le=2)
     restitution: float = Field(0.1, ge=0, le=1)
     min_parts_kept: int = Field(1, ge=0)
+    max_interpenetration_mm: float = Field(0.5, gt=0)  # measured on the meshes; above it the drop is redone
 
 
 class MaterialConfig(Section):

@@ -166,13 +166,15 @@ def build_scene(
                 if cpu.get("ir_cpu") == 0.0:
                     del cpu["ir_cpu"]
                 kept = [p for p in result["parts"] if p["kept"] and p["target"]]
-                if not result["physics"]["settled"] or len(kept) < g.physics.min_parts_kept:
-                    raise _PhysicsFailedError(
-                        f"settled={result['physics']['settled']}, {len(kept)} target parts in the bin"
-                    )
+                # Reaching the time limit unsettled is accepted (the parts are at rest within the
+                # threshold's noise, typically MESH shapes jittering); losing parts or overlapping is not.
+                if len(kept) < g.physics.min_parts_kept:
+                    raise _PhysicsFailedError(f"{len(kept)} target parts in the bin")
                 t0 = time.time()
                 pen = max_interpenetration_mm(models, [p for p in result["parts"] if p["kept"]], seed=scene_id)
                 times.add("physics", time.time() - t0)
+                if pen is not None and pen > g.physics.max_interpenetration_mm:
+                    raise _PhysicsFailedError(f"interpenetration {pen:.2f} mm")
                 times.add("ir", result["timings"].get("ir", 0.0))
                 stereo = g.stereo if g.stereo.enabled else None
                 stats = write_scene(stage, result, plan, models, K, w, h, g.camera.depth_scale, times, stereo)
@@ -180,6 +182,7 @@ def build_scene(
                     {
                         "attempt": attempt,
                         "settle_time_s": result["physics"]["settle_time_s"],
+                        "settled": result["physics"]["settled"],
                         "max_interpenetration_mm": pen,
                         "stage_seconds": times.seconds,
                         "blender_cpu_seconds": cpu,

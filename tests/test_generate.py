@@ -206,3 +206,13 @@ def test_two_workers_write_what_one_worker_writes(dataset, tmp_path):
     cfg = load_config(TINY, ["generate.scenes=2", "generate.workers=2"])
     generate(cfg, tmp_path / "w2", "train_pbr")
     assert _files(tmp_path / "w2", DETERMINISTIC) == _files(dataset, DETERMINISTIC)
+
+
+def test_mesh_collision_shapes_in_a_scaled_physics_world_do_not_interpenetrate(tmp_path):
+    cfg = load_config(TINY, ["generate.scenes=1", "generate.part=gear", "generate.physics.shape=MESH",
+                             "generate.physics.world_scale=10", "generate.physics.max_seconds=3",
+                             "generate.parts.count=[3, 3]", "generate.view_plan.views=1"])
+    reports = generate(cfg, tmp_path / "mesh", "train_pbr")
+    assert reports[0].status == "done"
+    stats = reports[0].stats
+    assert stats["parts_kept"] == 3 and stats["max_interpenetration_mm"] <= 0.5
