@@ -2,7 +2,7 @@
 
     PYTHONPATH=<dir with rust_core> .venv/bin/python bench/bench_fusion.py [--objects 4] [--pixels 300]
 
-A synthetic bin (bench/synth_scene.py): `--objects` brackets, one detection per object and view,
+A synthetic bin (tests/synthetic_fusion.py): `--objects` brackets, one detection per object and view,
 11 keypoints, `--pixels` voting pixels per detection (30% outlier votes), Gaussian heatmaps on a
 2-px grid, `--depth-noise` on the measured points. Times are end to end through the Python
 binding (array conversion included), median of `--repeats`; "parse + associate" is the
@@ -20,8 +20,8 @@ import time
 
 import numpy as np
 
-sys.path.insert(0, os.path.dirname(__file__))
-from synth_scene import add_error, bracket, cameras, detections, fps_keypoints, gt_pose, rot_err_deg
+sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "tests"))
+from synthetic_fusion import add_error, bracket, cameras, detections, fps_keypoints, gt_pose, rot_err_deg
 
 import rust_core
 

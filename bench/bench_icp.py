@@ -21,8 +21,8 @@ import time
 
 import numpy as np
 
-sys.path.insert(0, os.path.dirname(__file__))
-from synth_scene import add_error, bracket, rot
+sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "tests"))
+from synthetic_fusion import add_error, bracket, rot
 
 import rust_core
 

@@ -1,4 +1,4 @@
-"""Synthetic bin-picking scenes for the rust_core benchmarks (same generator as the tests).
+"""Synthetic bin-picking scenes for the rust_core tests and benchmarks.
 
 An asymmetric three-box "bracket" (102 mm diameter) sampled with exact normals, 10 farthest-point
 keypoints + the centre, cameras on a 50° cone at 600 mm, Gaussian heatmaps at the projected
