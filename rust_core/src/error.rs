@@ -77,3 +77,12 @@ impl fmt::Display for CoreError {
 impl std::error::Error for CoreError {}
 
 pub type Result<T> = std::result::Result<T, CoreError>;
+
+/// A parameter that must be a finite number > 0.
+pub fn positive(value: f64, field: &str) -> Result<()> {
+    if value > 0.0 && value.is_finite() {
+        Ok(())
+    } else {
+        Err(CoreError::input(field, "must be a finite number > 0"))
+    }
+}

@@ -195,13 +195,7 @@ impl Default for IcpParams {
 
 impl IcpParams {
     pub fn validate(&self) -> Result<()> {
-        let pos = |v: f64, f: &str| {
-            if v > 0.0 && v.is_finite() {
-                Ok(())
-            } else {
-                Err(CoreError::input(f, "must be a finite number > 0"))
-            }
-        };
+        let pos = crate::error::positive;
         pos(self.max_corr_dist, "max_corr_dist")?;
         pos(self.min_corr_dist, "min_corr_dist")?;
         pos(self.kernel_scale, "kernel_scale")?;

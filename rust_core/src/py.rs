@@ -50,27 +50,30 @@ pub(crate) fn fixed<const N: usize>(obj: &Bound<'_, PyAny>, name: &str) -> PyRes
             "{name}: expected {N} numbers, got shape {shape:?}"
         )));
     }
+    if !v.iter().all(|x| x.is_finite()) {
+        return Err(PyValueError::new_err(format!("{name}: non-finite value")));
+    }
     let mut out = [0.0; N];
     out.copy_from_slice(&v);
     Ok(out)
 }
 
-fn mat3(obj: &Bound<'_, PyAny>, name: &str) -> PyResult<Matrix3<f64>> {
+pub(crate) fn mat3(obj: &Bound<'_, PyAny>, name: &str) -> PyResult<Matrix3<f64>> {
     Ok(Matrix3::from_row_slice(&fixed::<9>(obj, name)?))
 }
 
-fn vec3(obj: &Bound<'_, PyAny>, name: &str) -> PyResult<Vector3<f64>> {
+pub(crate) fn vec3(obj: &Bound<'_, PyAny>, name: &str) -> PyResult<Vector3<f64>> {
     Ok(Vector3::from_row_slice(&fixed::<3>(obj, name)?))
 }
 
-fn np_mat3<'py>(py: Python<'py>, m: &Matrix3<f64>) -> PyResult<Bound<'py, PyAny>> {
+pub(crate) fn np_mat3<'py>(py: Python<'py>, m: &Matrix3<f64>) -> PyResult<Bound<'py, PyAny>> {
     let rows: Vec<f64> = (0..3)
         .flat_map(|r| (0..3).map(move |c| m[(r, c)]))
         .collect();
     Ok(PyArray1::from_vec(py, rows).reshape([3, 3])?.into_any())
 }
 
-fn np_vec3<'py>(py: Python<'py>, v: &Vector3<f64>) -> Bound<'py, PyAny> {
+pub(crate) fn np_vec3<'py>(py: Python<'py>, v: &Vector3<f64>) -> Bound<'py, PyAny> {
     PyArray1::from_vec(py, vec![v.x, v.y, v.z]).into_any()
 }
 

@@ -9,7 +9,7 @@ use crate::geom::{check_pose, points3, Pose};
 use crate::icp::{self, IcpParams, IcpResult};
 use crate::metrics::{self, ErrorType};
 use crate::pipeline::{self, PipelineParams};
-use crate::py::{f64_array, to_py};
+use crate::py::{f64_array, mat3, np_mat3, np_vec3, to_py, vec3};
 use crate::ransac::{self, Hypothesis, RansacParams};
 use crate::score::{self, Sample, ScoreWeights};
 use nalgebra::{Matrix3, Matrix4, Vector3};
@@ -67,26 +67,6 @@ fn finite(v: &[f64], name: &str) -> PyResult<()> {
     }
 }
 
-fn mat3(obj: &Bound<'_, PyAny>, name: &str) -> PyResult<Matrix3<f64>> {
-    let (d, s) = f64_array(obj, name)?;
-    if d.len() != 9 {
-        return Err(err(format!(
-            "{name}: expected a 3×3 matrix, got shape {s:?}"
-        )));
-    }
-    finite(&d, name)?;
-    Ok(Matrix3::from_row_slice(&d))
-}
-
-fn vec3(obj: &Bound<'_, PyAny>, name: &str) -> PyResult<Vector3<f64>> {
-    let (d, s) = f64_array(obj, name)?;
-    if d.len() != 3 {
-        return Err(err(format!("{name}: expected 3 numbers, got shape {s:?}")));
-    }
-    finite(&d, name)?;
-    Ok(Vector3::from_row_slice(&d))
-}
-
 fn pose_of(r: &Bound<'_, PyAny>, t: &Bound<'_, PyAny>, name: &str) -> PyResult<Pose> {
     let p = Pose::new(
         mat3(r, &format!("{name}.R"))?,
@@ -126,17 +106,6 @@ fn ints(obj: &Bound<'_, PyAny>, name: &str, max: f64) -> PyResult<Vec<usize>> {
             }
         })
         .collect()
-}
-
-fn np_mat3<'py>(py: Python<'py>, m: &Matrix3<f64>) -> PyResult<Bound<'py, PyAny>> {
-    let rows: Vec<f64> = (0..3)
-        .flat_map(|r| (0..3).map(move |c| m[(r, c)]))
-        .collect();
-    Ok(PyArray1::from_vec(py, rows).reshape([3, 3])?.into_any())
-}
-
-fn np_vec3<'py>(py: Python<'py>, v: &Vector3<f64>) -> Bound<'py, PyAny> {
-    PyArray1::from_vec(py, vec![v.x, v.y, v.z]).into_any()
 }
 
 fn np_points<'py>(py: Python<'py>, p: &[Vector3<f64>]) -> PyResult<Bound<'py, PyAny>> {

@@ -61,13 +61,7 @@ impl Default for RansacParams {
 
 impl RansacParams {
     pub fn validate(&self) -> Result<()> {
-        let pos = |v: f64, f: &str| {
-            if v > 0.0 && v.is_finite() {
-                Ok(())
-            } else {
-                Err(CoreError::input(f, "must be a finite number > 0"))
-            }
-        };
+        let pos = crate::error::positive;
         pos(self.temperature, "temperature")?;
         pos(self.rigidity_tol, "rigidity_tol")?;
         pos(self.inlier_radius, "inlier_radius")?;
