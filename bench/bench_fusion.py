@@ -14,25 +14,15 @@ from __future__ import annotations
 
 import argparse
 import os
-import statistics
 import sys
-import time
 
 import numpy as np
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "tests"))
 from synthetic_fusion import add_error, bracket, cameras, detections, fps_keypoints, gt_pose, rot_err_deg
+from timing import timed
 
 import rust_core
-
-
-def timed(fn, repeats):
-    out, ts = None, []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        out = fn()
-        ts.append((time.perf_counter() - t0) * 1e3)
-    return out, statistics.median(ts)
 
 
 def main() -> int:
