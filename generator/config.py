@@ -147,7 +147,10 @@ class MaterialConfig(Section):
 class LightConfig(Section):
     count: tuple[int, int] = (1, 4)
     types: list[Literal["POINT", "AREA", "SPOT"]] = ["POINT", "AREA", "SPOT"]
-    power_w: Range = (20.0, 150.0)
+    # Total irradiance of all lights at the bin centre, split among them at random; each light's power
+    # follows from its type and distance (point/spot P = 4*pi*d^2*E, area P = pi*d^2*E on axis). Diffuse
+    # grey (albedo 0.3) then renders at about 0.1-0.6 linear: bright and dim bins, rarely blown out.
+    irradiance_w_m2: Range = (1.0, 6.0)
     temperature_k: Range = (3500.0, 7500.0)
     distance_mm: Range = (700.0, 1500.0)
     polar_deg: Range = (0.0, 60.0)
@@ -155,10 +158,12 @@ class LightConfig(Section):
 
     @model_validator(mode="after")
     def _ranges(self) -> LightConfig:
-        for n in ("count", "power_w", "temperature_k", "distance_mm", "polar_deg", "world_strength"):
+        for n in ("count", "irradiance_w_m2", "temperature_k", "distance_mm", "polar_deg", "world_strength"):
             _ordered(n, getattr(self, n))
         if self.count[0] < 1:
             raise ValueError("count must be at least 1")
+        if self.irradiance_w_m2[0] <= 0:
+            raise ValueError("irradiance_w_m2 must be positive")
         return self
 
 

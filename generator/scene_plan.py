@@ -205,17 +205,23 @@ def plan_scene(
             R, t = look_at(centre, target, np.radians(_u(rng, vp.roll_deg)))
             cameras.append(CameraPlan(R.reshape(-1).tolist(), t.tolist()))
     lc = cfg.lights
+    n_lights = int(rng.integers(lc.count[0], lc.count[1] + 1))
+    shares = rng.dirichlet(np.ones(n_lights)) * _u(rng, lc.irradiance_w_m2)  # W/m^2 per light at the bin
     lights = []
-    for _ in range(int(rng.integers(lc.count[0], lc.count[1] + 1))):
+    for e_i in shares:
         theta = np.radians(_u(rng, lc.polar_deg))
         phi = rng.uniform(0, 2 * np.pi)
         dist = _u(rng, lc.distance_mm)
+        kind = str(rng.choice(lc.types))
+        # Blender: a point or spot light of power P has intensity P/(4 pi) W/sr; an area light aimed at
+        # the bin, P/pi on its axis (its size is small against the distance).
+        solid = np.pi if kind == "AREA" else 4 * np.pi
         lights.append(
             {
-                "type": str(rng.choice(lc.types)),
+                "type": kind,
                 "location_mm": [float(dist * np.sin(theta) * np.cos(phi)), float(dist * np.sin(theta) * np.sin(phi)),
                                 float(dist * np.cos(theta))],
-                "power_w": _u(rng, lc.power_w) * (dist / 1000.0) ** 2,  # same irradiance at any distance
+                "power_w": float(e_i * solid * (dist / 1000.0) ** 2),
                 "color": kelvin_to_rgb(_u(rng, lc.temperature_k)),
                 "size_mm": float(rng.uniform(50, 400)),
                 "spot_deg": float(rng.uniform(40, 90)),

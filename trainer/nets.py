@@ -74,9 +74,12 @@ def with_coords(x: torch.Tensor) -> torch.Tensor:
 
 
 class KeypointNet(nn.Module):
-    def __init__(self, n_kp: int, width: float = 0.5, in_ch: int = 5, full_res_channels: int = 16):
+    def __init__(
+        self, n_kp: int, width: float = 0.5, in_ch: int = 5, full_res_channels: int = 16, vote_scale_px: float = 8.0
+    ):
         super().__init__()
         self.n_kp = n_kp
+        self.vote_scale_px = vote_scale_px
         c = [_ch(v, width) for v in (64, 64, 128, 256, 512)]
         self.stem = conv_bn(in_ch + 2, c[0], 7, 2)  # /2
         self.pool = nn.MaxPool2d(3, 2, 1)  # /4
@@ -109,7 +112,13 @@ class KeypointNet(nn.Module):
             out = out + self.head_full(self.uf(y, x))
         n, _, h, w = out.shape
         k = self.n_kp
-        return out[:, :1], out[:, 1 : 1 + 3 * k].reshape(n, k, 3, h, w), out[:, 1 + 3 * k :]
+        votes = out[:, 1 : 1 + 3 * k].reshape(n, k, 3, h, w).float()
+        # The head predicts where each keypoint is in the crop (constant over the object, easy for a
+        # CNN); the offset from the pixel is that minus the pixel's position, computed exactly in fp32.
+        xs = (torch.arange(w, dtype=torch.float32, device=x.device) - (w - 1) / 2) / self.vote_scale_px
+        ys = (torch.arange(h, dtype=torch.float32, device=x.device) - (h - 1) / 2) / self.vote_scale_px
+        grid = torch.stack([xs.view(1, w).expand(h, w), ys.view(h, 1).expand(h, w), torch.zeros(h, w, device=x.device)])
+        return out[:, :1], votes - grid, out[:, 1 + 3 * k :]
 
 
 class KeypointExport(nn.Module):

@@ -71,7 +71,9 @@ def pick_precision(cfg: TrainConfig, device: torch.device) -> torch.dtype | None
 
 def build_models(cfg: TrainConfig, n_kp: int) -> dict[str, torch.nn.Module]:
     return {
-        "keypoints": KeypointNet(n_kp, cfg.net.width, full_res_channels=cfg.net.full_res_channels),
+        "keypoints": KeypointNet(
+            n_kp, cfg.net.width, full_res_channels=cfg.net.full_res_channels, vote_scale_px=cfg.loss.vote_scale_px
+        ),
         "detector": Detector(cfg.net.det_width),
     }
 
