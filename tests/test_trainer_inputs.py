@@ -97,3 +97,22 @@ def test_centernet_targets_decode_back_to_the_boxes():
     got, scores = decode(t["heatmap"], size, off, 4, 0.5, 10)
     assert np.allclose(scores, 1.0)
     assert np.allclose(got[np.argsort(got[:, 0])], boxes, atol=1e-4)
+
+
+def test_flipped_detector_images_keep_their_boxes_on_the_parts():
+    from trainer.augment import flip_boxes
+    from trainer.config_schema import AugmentConfig
+
+    h, w = 32, 48
+    rgb = np.zeros((h, w, 3), np.float32)
+    depth = np.zeros((h, w), np.float32)
+    boxes = np.array([[5, 3, 10, 6], [30, 20, 12, 9]], np.float32)
+    for x, y, bw, bh in boxes.astype(int):
+        rgb[y : y + bh, x : x + bw] = 1.0
+        depth[y : y + bh, x : x + bw] = 700.0
+    cfg = AugmentConfig(flip_prob=1.0)
+    r2, d2, b2 = flip_boxes(rgb, depth, boxes, cfg, np.random.default_rng(0))
+    assert not np.array_equal(r2, rgb)
+    for x, y, bw, bh in b2.astype(int):  # every flipped box covers exactly a flipped part
+        assert (d2[y : y + bh, x : x + bw] == 700.0).all() and r2[y : y + bh, x : x + bw].min() == 1.0
+    assert (d2 > 0).sum() == (depth > 0).sum()

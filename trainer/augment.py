@@ -66,6 +66,22 @@ def cutout(
     return rgb, depth, mask
 
 
+def flip_boxes(
+    rgb: np.ndarray, depth: np.ndarray, boxes: np.ndarray, cfg: AugmentConfig, rng: np.random.Generator
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Detector images only: mirror left-right and/or up-down, each with probability flip_prob, with
+    their [x, y, w, h] boxes (a mirrored part is still a part to the box detector)."""
+    boxes = boxes.copy()
+    h, w = depth.shape
+    if rng.random() < cfg.flip_prob:
+        rgb, depth = rgb[:, ::-1], depth[:, ::-1]
+        boxes[:, 0] = w - boxes[:, 0] - boxes[:, 2]
+    if rng.random() < cfg.flip_prob:
+        rgb, depth = rgb[::-1], depth[::-1]
+        boxes[:, 1] = h - boxes[:, 1] - boxes[:, 3]
+    return np.ascontiguousarray(rgb), np.ascontiguousarray(depth), boxes
+
+
 def augment(
     rgb: np.ndarray, depth: np.ndarray, mask: np.ndarray, cfg: AugmentConfig, rng: np.random.Generator
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

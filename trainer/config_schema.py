@@ -47,6 +47,7 @@ class AugmentConfig(Section):
     depth_noise_mm: float = Field(1.0, ge=0.0, le=20.0)
     cutout_prob: float = Field(0.3, ge=0.0, le=1.0)
     cutout_max_fract: float = Field(0.3, ge=0.0, le=0.6)  # side of the occluder relative to the crop
+    flip_prob: float = Field(0.5, ge=0.0, le=1.0)  # detector images: each of a left-right and an up-down flip
 
 
 class NetConfig(Section):

@@ -338,12 +338,13 @@ class DetectorData:
         d = self.images[i]
         rng = sample_rng(self.cfg.seed, 1, epoch, i)
         rgb = d.rgb.astype(np.float32) / 255.0
-        depth = d.depth
+        depth, boxes = d.depth, d.boxes
         if train and self.cfg.augment.enabled:
+            rgb, depth, boxes = aug.flip_boxes(rgb, depth, boxes, self.cfg.augment, rng)
             rgb = aug.blur_and_noise(aug.colour(rgb, self.cfg.augment, rng), self.cfg.augment, rng)
             depth = aug.depth_dropout(depth, self.cfg.augment, rng)
         h, w = depth.shape
-        tg = centernet_targets(d.boxes, w // self.stride, h // self.stride, self.stride, self.cfg.det_max_detections)
+        tg = centernet_targets(boxes, w // self.stride, h // self.stride, self.stride, self.cfg.det_max_detections)
         return {"input": make_input(rgb, depth, self.cfg.data.depth_norm_mm), **tg}
 
 

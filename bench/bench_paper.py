@@ -1,0 +1,71 @@
+"""The paper-like experiment (issue 7): generate N training and M test scenes of embedded parts at the
+default preset, train, export, validate with the baselines, and print the paper's Table II for them.
+
+    .venv/bin/python bench/bench_paper.py [--parts bracket gear] [--config configs/bench_paper.yaml]
+                                          [--out out/bench_paper] [--set k=v ...]
+
+Each part runs `binsight demo`'s steps into OUT/PART (resumable: re-running continues). Goals: ours
+>= 95% on the bracket, >= 20 points above single-view, correct detections <= 0.5 mm and 2 deg.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from generator.config import load_config
+from trainer.demo import run_demo
+from trainer.validate import LABELS, METHODS
+
+
+def data_sizes(out: Path, min_visib_fract: float) -> dict[str, int]:
+    """Scenes and images per split, and the training instances visible enough to become crops."""
+    sizes = {}
+    for split in ("train_pbr", "test"):
+        scenes = [p for p in (out / "data" / split).iterdir() if p.is_dir() and p.name.isdigit()]
+        images = sum(len(list((p / "rgb").glob("*.png"))) for p in scenes)
+        sizes[f"{split} scenes"], sizes[f"{split} images"] = len(scenes), images
+        if split == "train_pbr":
+            sizes["training crops"] = sum(
+                info["visib_fract"] >= min_visib_fract
+                for p in scenes
+                for im in json.loads((p / "scene_gt_info.json").read_text()).values()
+                for info in im
+            )
+    return sizes
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--parts", nargs="+", default=["bracket"])
+    ap.add_argument("--config", default="configs/bench_paper.yaml")
+    ap.add_argument("--out", default="out/bench_paper")
+    ap.add_argument("--set", dest="sets", action="append", default=[])
+    args = ap.parse_args()
+    rows = []
+    for part in args.parts:
+        cfg = load_config(args.config, [*args.sets, f"generate.part={part}"])
+        out = Path(args.out) / part
+        summary = run_demo(cfg, out)
+        rows.append((part, summary, data_sizes(out, cfg.train.data.min_visib_fract)))
+    ms = [m for m in METHODS if m in rows[0][1]["methods"]]
+    print("\ncorrect-detection rate at 0.1 d (ADD, ADD-S for symmetric parts); (mean mm, deg) of the correct ones")
+    print(f"{'part':<10}{'objects':>8}" + "".join(f"{LABELS[m]:>22}" for m in ms))
+    for part, s, _ in rows:
+        cells = []
+        for m in ms:
+            r = s["methods"][m]
+            e = r["mean_error"]["green"]
+            cells.append(f"{100 * r['correct_detection_rate']:5.1f}% " + (f"({e[0]:.2f}, {e[1]:.1f})" if e else "(-)"))
+        print(f"{part:<10}{s['evaluated_objects']:>8}" + "".join(f"{c:>22}" for c in cells))
+    for part, s, sizes in rows:
+        secs = s.get("demo_seconds", {})
+        print(f"{part}: " + ", ".join(f"{k} {v}" for k, v in sizes.items()) + "; "
+              + ", ".join(f"{k} {v / 60:.1f} min" for k, v in secs.items()))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,16 @@
+# bench/bench_paper.py: the paper-like experiment (issue 7) at the default generator preset
+# (640x512, fx = fy = 1083, 8 views, 12-20 parts, 8 spp, active stereo). Sized to run in about an hour on
+# a 2-core CPU; the paper used 500 training scenes and a GPU, so raise demo.train_scenes and the epochs
+# when there is time (both resume: re-running continues where the last run stopped).
+generate:
+  part: bracket
+train:
+  progress: true
+  keypoints: {epochs: 16, batch_size: 16, lr: 3.0e-3, warmup_steps: 100}
+  detector: {epochs: 40, batch_size: 8, lr: 3.0e-3, warmup_steps: 50}
+  data: {det_width: 320, det_height: 256}
+validate:
+  views_curve: [1, 2, 4, 8]
+demo:
+  train_scenes: 24
+  test_scenes: 4
