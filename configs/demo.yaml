@@ -1,6 +1,8 @@
-# `make demo` / `binsight demo`: the embedded zigzag bracket end to end on a 2-core CPU in about
-# 20 minutes. Images are half the sensor's size so the renders fit the budget; expect a weakly trained
-# network (see README), a strong oracle, and the full report.
+# `make demo` / `binsight demo`: the embedded zigzag bracket end to end on a 2-core CPU in under
+# 20 minutes. Images are half the sensor's size so the renders fit the budget; expect a partly trained
+# network (see README), a strong oracle, and the full report. The keypoint net needs ~600 steps before
+# its votes leave the object's centre (the part is nearly 180-degree symmetric from above), so the
+# budget goes to training steps.
 generate:
   part: bracket
   camera: {width: 320, height: 256, fx: 541.5, fy: 541.5}
@@ -12,10 +14,10 @@ train:
   progress: true
   net: {width: 0.5, full_res_channels: 0, det_width: 0.25}
   data: {det_width: 320, det_height: 256}
-  keypoints: {epochs: 12, batch_size: 16, warmup_steps: 50}
-  detector: {epochs: 12, batch_size: 8, warmup_steps: 30}
+  keypoints: {epochs: 14, batch_size: 16, lr: 3.0e-3, warmup_steps: 100}
+  detector: {epochs: 40, batch_size: 8, lr: 3.0e-3, warmup_steps: 50}
 validate:
   views_curve: [1, 2, 4]
 demo:
-  train_scenes: 24
-  test_scenes: 3
+  train_scenes: 40
+  test_scenes: 4

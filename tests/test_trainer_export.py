@@ -160,3 +160,18 @@ def test_predict_returns_detections_in_the_documented_format(run):
         assert c["p"].shape == (m, 3) and c["src"].shape == (m, 3) and c["pixel"].dtype == np.uint32
     detected = pred.predict(rgb, depth, cam["cam_K"])  # through the (barely trained) detector
     assert isinstance(detected["detections"], list)
+
+
+def test_a_lower_detector_threshold_returns_a_superset_of_the_boxes(run):
+    _, _, _, state = _torch_models(run)
+    sc = ds.Path(state["data_dir"]) / "train_pbr" / "000000"
+    cam = bop_io.read_scene_camera(sc / "scene_camera.json")[0]
+    rgb = bop_io.read_rgb(bop_io.rgb_path(sc, 0))
+    depth = bop_io.read_depth_png(bop_io.depth_path(sc, 0), cam["depth_scale"])
+    card = Predictor(run, threads=1)
+    assert card.det_threshold == card.card["detector"]["threshold"]
+    strict, _ = Predictor(run, threads=1, det_threshold=0.9).detect(rgb, depth)
+    loose, scores = Predictor(run, threads=1, det_threshold=1e-4).detect(rgb, depth)
+    assert len(loose) >= max(len(strict), 1) and scores.min() >= 1e-4
+    for b in strict:  # every confident box is among the loose ones
+        assert np.abs(loose - b).max(axis=1).min() < 1e-6

@@ -112,9 +112,11 @@ def open_checked(path: Path, card: dict[str, Any], role: str, threads: int = 2):
 
 
 class Predictor:
-    def __init__(self, run: str | Path, threads: int = 2):
+    def __init__(self, run: str | Path, threads: int = 2, det_threshold: float | None = None):
+        """`det_threshold` overrides the model card's detector operating point."""
         run = Path(run)
         self.card = read_card(run)
+        self.det_threshold = float(self.card["detector"]["threshold"] if det_threshold is None else det_threshold)
         self.kp = open_checked(run / self.card["keypoint_net"]["file"], self.card, "keypoints", threads)
         self.det = open_checked(run / self.card["detector"]["file"], self.card, "detector", threads)
         self.size = int(self.card["keypoint_net"]["crop_size"])
@@ -129,7 +131,7 @@ class Predictor:
         x = make_input(rgb_d, depth_d, self.depth_norm)[None]
         heat, size, off = self.det.run(None, {"input": x})
         d = self.card["detector"]
-        boxes, scores = decode(heat[0], size[0], off[0], d["stride"], d["threshold"], d["max_detections"])
+        boxes, scores = decode(heat[0], size[0], off[0], d["stride"], self.det_threshold, d["max_detections"])
         return boxes.astype(np.float64) * s, scores
 
     def run_crops(self, inputs: np.ndarray) -> dict[str, np.ndarray]:

@@ -125,7 +125,7 @@ def validate(cfg: Config, data: str | Path, run: str | Path | None, out: str | P
 
         if run is None:
             raise BinsightError("--run is required unless --oracle-only", field="--run")
-        predictor = Predictor(run, threads=vc.threads)
+        predictor = Predictor(run, threads=vc.threads, det_threshold=vc.det_threshold)
         obj_id = int(predictor.card["obj_id"])
         keypoints = np.asarray(predictor.card["keypoints_mm"], float)
     obj = load_object(data, obj_id, keypoints, vc.error)

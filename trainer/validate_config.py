@@ -53,6 +53,9 @@ class ValidateConfig(Section):
     min_confidence: float = Field(0.0, ge=0, le=1)  # estimates below are dropped before evaluation
     report_scenes: int = Field(3, ge=0, le=1000)  # scenes with a contact sheet in the report
     threads: int = Field(2, ge=1, le=256)
+    # Detector centre score for validation; None = the model card's (train.det_threshold). Lower finds
+    # more of the parts; the multi-view association and the confidence score reject what is spurious.
+    det_threshold: float | None = Field(None, gt=0.0, lt=1.0)
     fusion: FusionConfig = FusionConfig()
     oracle: OracleConfig = OracleConfig()
 
