@@ -13,7 +13,9 @@ class FusionConfig(Section):
     """Parameters handed to rust_core.estimate_poses (see rust_core.pyi for their meaning)."""
 
     assoc_radius_mm: float = Field(10.0, gt=0, le=500)
-    ransac_iterations: int = Field(300, ge=1, le=100_000)
+    # 1000 rather than 300: +4 points of correct detections on a held-out set of 3 default-preset scenes
+    # (bench model, session 2); RANSAC stays a small part of the per-object time.
+    ransac_iterations: int = Field(1000, ge=1, le=100_000)
     top_k: int = Field(5, ge=1, le=50)
     seed: int = Field(0, ge=0)
     views: Literal["detected", "all"] = "detected"
