@@ -139,12 +139,17 @@ def test_perfect_votes_give_candidates_at_the_true_camera_frame_keypoints(run):
     assert np.allclose(back[:, 0] / back[:, 2], col, atol=1e-6) and np.allclose(back[:, 1] / back[:, 2], row, atol=1e-6)
 
 
-def test_predict_returns_detections_in_the_documented_format(run):
-    _, _, cfg, state = _torch_models(run)
+def _first_image(state: dict) -> tuple[ds.Path, dict, np.ndarray, np.ndarray]:
+    """The run's first training image: its scene folder, camera, RGB and depth (mm)."""
     sc = ds.Path(state["data_dir"]) / "train_pbr" / "000000"
     cam = bop_io.read_scene_camera(sc / "scene_camera.json")[0]
     rgb = bop_io.read_rgb(bop_io.rgb_path(sc, 0))
-    depth = bop_io.read_depth_png(bop_io.depth_path(sc, 0), cam["depth_scale"])
+    return sc, cam, rgb, bop_io.read_depth_png(bop_io.depth_path(sc, 0), cam["depth_scale"])
+
+
+def test_predict_returns_detections_in_the_documented_format(run):
+    _, _, cfg, state = _torch_models(run)
+    sc, cam, rgb, depth = _first_image(state)
     boxes = np.array([e["bbox_visib"] for e in bop_io.read_scene_gt_info(sc / "scene_gt_info.json")[0]])
     pred = Predictor(run, threads=1)
     view = pred.predict(rgb, depth, cam["cam_K"], cam["cam_R_w2c"], cam["cam_t_w2c"], boxes=boxes)
@@ -164,10 +169,7 @@ def test_predict_returns_detections_in_the_documented_format(run):
 
 def test_a_lower_detector_threshold_returns_a_superset_of_the_boxes(run):
     _, _, _, state = _torch_models(run)
-    sc = ds.Path(state["data_dir"]) / "train_pbr" / "000000"
-    cam = bop_io.read_scene_camera(sc / "scene_camera.json")[0]
-    rgb = bop_io.read_rgb(bop_io.rgb_path(sc, 0))
-    depth = bop_io.read_depth_png(bop_io.depth_path(sc, 0), cam["depth_scale"])
+    _, _, rgb, depth = _first_image(state)
     card = Predictor(run, threads=1)
     assert card.det_threshold == card.card["detector"]["threshold"]
     strict, _ = Predictor(run, threads=1, det_threshold=0.9).detect(rgb, depth)
