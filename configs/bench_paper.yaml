@@ -1,7 +1,8 @@
 # bench/bench_paper.py: the paper-like experiment (issue 7) at the default generator preset
 # (640x512, fx = fy = 1083, 8 views, 12-20 parts, 8 spp, active stereo). Sized to run in about an hour on
 # a 2-core CPU; the paper used 500 training scenes and a GPU, so raise demo.train_scenes and the epochs
-# when there is time (both resume: re-running continues where the last run stopped).
+# when there is time, into a fresh --out (an interrupted run resumes; a run with another config is
+# refused rather than mixed).
 generate:
   part: bracket
 train:
