@@ -174,7 +174,7 @@ pub struct WorldCandidate {
 }
 
 /// Checks detections against the cameras (view in range, one K for all, keypoint indices below
-/// K, finite candidates), with the errors of [`to_world`].
+/// K, finite candidates), naming the first offending detection and candidate.
 pub fn check_detections(cams: &[Camera], dets: &[Detection<'_>]) -> Result<()> {
     let k = dets.first().map(|d| d.heatmaps.k);
     for (i, d) in dets.iter().enumerate() {
@@ -240,52 +240,27 @@ pub fn detection_centres(
         .collect()
 }
 
-/// Checks detections against the cameras and moves every candidate to the world frame.
-/// Returns, per detection, its world candidates. All detections must have the same K.
+/// Checks detections against the cameras ([`check_detections`]) and moves every candidate to the
+/// world frame. Returns, per detection, its world candidates. All detections must have the same K.
 pub fn to_world(cams: &[Camera], dets: &[Detection]) -> Result<Vec<Vec<WorldCandidate>>> {
-    let k = dets.first().map(|d| d.heatmaps.k);
-    let mut out = Vec::with_capacity(dets.len());
-    for (i, d) in dets.iter().enumerate() {
-        let cam = cams.get(d.view).ok_or_else(|| {
-            CoreError::input(
-                format!("detections[{i}].view"),
-                format!("view {} but {} cameras", d.view, cams.len()),
-            )
-        })?;
-        if Some(d.heatmaps.k) != k {
-            return Err(CoreError::input(
-                format!("detections[{i}].heatmaps"),
-                "all detections need the same K",
-            ));
-        }
-        let mut wc = Vec::with_capacity(d.candidates.len());
-        for (j, c) in d.candidates.iter().enumerate() {
-            if c.kp >= d.heatmaps.k {
-                return Err(CoreError::input(
-                    format!("detections[{i}].kp_index"),
-                    format!(
-                        "candidate {j} has keypoint {} but K = {}",
-                        c.kp, d.heatmaps.k
-                    ),
-                ));
-            }
-            if !(c.p.iter().chain(c.src.iter()).all(|v| v.is_finite())) {
-                return Err(CoreError::input(
-                    format!("detections[{i}].candidates"),
-                    format!("candidate {j} is not finite"),
-                ));
-            }
-            wc.push(WorldCandidate {
-                det: i,
-                kp: c.kp,
-                p: cam.to_world(&c.p),
-                pixel: c.pixel,
-                src: cam.to_world(&c.src),
-            });
-        }
-        out.push(wc);
-    }
-    Ok(out)
+    check_detections(cams, dets)?;
+    Ok(dets
+        .iter()
+        .enumerate()
+        .map(|(i, d)| {
+            let cam = &cams[d.view];
+            d.candidates
+                .iter()
+                .map(|c| WorldCandidate {
+                    det: i,
+                    kp: c.kp,
+                    p: cam.to_world(&c.p),
+                    pixel: c.pixel,
+                    src: cam.to_world(&c.src),
+                })
+                .collect()
+        })
+        .collect())
 }
 
 /// Robust centre of a set of votes: the coordinate-wise median, then a few mean-shift steps
