@@ -11,29 +11,26 @@ Each part runs `binsight demo`'s steps into OUT/PART (resumable: re-running cont
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 
 from generator.config import load_config
+from trainer import dataset as ds
+from trainer.config_schema import TrainConfig
 from trainer.demo import run_demo
 from trainer.validate import LABELS, METHODS
 
 
-def data_sizes(out: Path, min_visib_fract: float) -> dict[str, int]:
-    """Scenes and images per split, and the training instances visible enough to become crops."""
+def data_sizes(out: Path, cfg: TrainConfig) -> dict[str, int]:
+    """Scenes and images per split, and the training crops (the trainer's own instance selection)."""
+    data = out / "data"
     sizes = {}
     for split in ("train_pbr", "test"):
-        scenes = [p for p in (out / "data" / split).iterdir() if p.is_dir() and p.name.isdigit()]
-        images = sum(len(list((p / "rgb").glob("*.png"))) for p in scenes)
-        sizes[f"{split} scenes"], sizes[f"{split} images"] = len(scenes), images
-        if split == "train_pbr":
-            sizes["training crops"] = sum(
-                info["visib_fract"] >= min_visib_fract
-                for p in scenes
-                for im in json.loads((p / "scene_gt_info.json").read_text()).values()
-                for info in im
-            )
+        scenes = [p for p in (data / split).iterdir() if p.is_dir() and p.name.isdigit()]
+        sizes[f"{split} scenes"] = len(scenes)
+        sizes[f"{split} images"] = sum(len(list((p / "rgb").glob("*.png"))) for p in scenes)
+    images = ds.scan(data, ds.load_object(data, cfg.data.obj_id), cfg)
+    sizes["training crops"] = sum(len(im.instances) for im in images)
     return sizes
 
 
@@ -49,7 +46,7 @@ def main() -> int:
         cfg = load_config(args.config, [*args.sets, f"generate.part={part}"])
         out = Path(args.out) / part
         summary = run_demo(cfg, out)
-        rows.append((part, summary, data_sizes(out, cfg.train.data.min_visib_fract)))
+        rows.append((part, summary, data_sizes(out, cfg.train)))
     ms = [m for m in METHODS if m in rows[0][1]["methods"]]
     print("\ncorrect-detection rate at 0.1 d (ADD, ADD-S for symmetric parts); (mean mm, deg) of the correct ones")
     print(f"{'part':<10}{'objects':>8}" + "".join(f"{LABELS[m]:>22}" for m in ms))

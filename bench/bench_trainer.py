@@ -20,7 +20,7 @@ from generator.config import load_config
 from trainer.crops import N_INPUT_CHANNELS
 from trainer.losses import keypoint_loss
 from trainer.nets import KeypointExport, KeypointNet
-from trainer.train import pick_device, pick_precision
+from trainer.train import optimisation_step, pick_device, pick_precision
 
 GOAL_CROPS_S = 60.0
 GOAL_MS = 5.0
@@ -47,12 +47,7 @@ def bench_train(cfg, steps: int, batch: int) -> tuple[float, str]:
     times = []
     for i in range(steps + 3):
         t0 = time.perf_counter()
-        with torch.autocast(device.type, dtype=dtype or torch.float32, enabled=dtype is not None):
-            out = net(batch_t["input"])
-        loss, _ = keypoint_loss(out, batch_t, cfg.loss)
-        opt.zero_grad(set_to_none=True)
-        loss.backward()
-        opt.step()
+        optimisation_step(net, opt, batch_t, keypoint_loss, cfg, device, dtype)  # exactly what training runs
         if i >= 3:  # warm-up steps excluded
             times.append(time.perf_counter() - t0)
     return batch / float(np.median(times)), "bf16 autocast" if dtype else "fp32"

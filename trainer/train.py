@@ -187,6 +187,17 @@ class _Signals:
             signal.signal(s, h)
 
 
+def optimisation_step(model, opt, batch: dict[str, torch.Tensor], loss_fn, cfg: TrainConfig, device, dtype) -> float:
+    """One forward (autocast when `dtype`), loss in fp32, backward and optimizer step; the loss."""
+    with torch.autocast(device.type, dtype=dtype or torch.float32, enabled=dtype is not None):
+        out = model(batch["input"])
+    loss, _parts = loss_fn(out, batch, cfg.loss)
+    opt.zero_grad(set_to_none=True)
+    loss.backward()
+    opt.step()
+    return loss.item()
+
+
 def _validate_keypoints(model, data: ds.KeypointData, idx, cfg: TrainConfig, device, dtype, cl) -> dict[str, float]:
     wrap = KeypointExport(model, cfg.loss.vote_scale_px, cfg.loss.vote_depth_scale_mm).to(device)
     m = KeypointMetrics(0.5)
@@ -343,14 +354,8 @@ def train(
                     t0 = time.perf_counter()
                     chunk = perm[pos * bs : (pos + 1) * bs]
                     batch = _to_torch(ds.stack([data.item(int(i), epoch, train=True) for i in chunk]), device, cl)
-                    with torch.autocast(device.type, dtype=dtype or torch.float32, enabled=dtype is not None):
-                        out = model(batch["input"])
-                    loss, _parts = loss_fn(out, batch, cfg.loss)
-                    opt.zero_grad(set_to_none=True)
-                    loss.backward()
-                    opt.step()
+                    losses.append(optimisation_step(model, opt, batch, loss_fn, cfg, device, dtype))
                     sched.step()
-                    losses.append(loss.item())
                     state.update(epoch=epoch, pos=pos + 1, global_step=state["global_step"] + 1)
                     bar.update(1)
                     bar.set_postfix(loss=f"{losses[-1]:.4f}", crops_s=f"{bs / (time.perf_counter() - t0):.1f}")
