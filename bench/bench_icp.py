@@ -1,12 +1,15 @@
 """Point-to-plane ICP: rust_core against Open3D 0.20 and small_gicp on the same clouds.
 
     .venv/bin/pip install -e '.[bench]'   # open3d==0.20.0, small-gicp (Open3D needs libusb-1.0-0)
-    PYTHONPATH=<dir with rust_core> .venv/bin/python bench/bench_icp.py [--repeats 7] [--iterations 20]
+    PYTHONPATH=<dir with rust_core> .venv/bin/python bench/bench_icp.py [--repeats 15] [--iterations 20]
 
 Same model (≈10k points with exact normals), same partial scene (5k / 10k / 30k points, 0.1 mm
 noise), same initial pose (6° / 5 mm off), same fixed correspondence distance and the same number
-of iterations for all three (convergence tests disabled). Model indices (kd-trees, small_gicp's
-normals) are built once outside the timing: rust_core's ModelIndex is meant to be reused.
+of iterations for all three (convergence tests disabled), timed one after the other after warm-up
+calls (bench/timing.py). small_gicp's Gauss-Newton stops by itself, and not always after the same
+number of iterations from one call to the next, so the ratios compare time per iteration. Model
+indices (kd-trees, small_gicp's normals) are built once outside the timing: rust_core's ModelIndex
+is meant to be reused.
 Goals (issue 6): rust_core ≤ 0.5× Open3D's time and ≤ 1.0× small_gicp's.
 """
 
@@ -21,14 +24,14 @@ import numpy as np
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "tests"))
 from synthetic_fusion import add_error, bracket, rot
-from timing import timed
+from timing import timed_each
 
 import rust_core
 
 
 def main() -> int:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--repeats", type=int, default=7)
+    ap.add_argument("--repeats", type=int, default=15)
     ap.add_argument("--iterations", type=int, default=20)
     ap.add_argument("--corr", type=float, default=10.0, help="correspondence distance, mm")
     ap.add_argument("--threads", type=int, default=os.cpu_count() or 1)
@@ -73,12 +76,14 @@ def main() -> int:
         n = len(scene)
 
         # small_gicp's Gauss-Newton stops by itself even with zero epsilons; the others then run
-        # exactly as many iterations, so all three do the same amount of work.
+        # exactly as many iterations, so all do the same amount of work. One call fixes the count.
         iters = args.iterations
+        fns = {}
         if small_gicp is not None:
             sg_src = small_gicp.PointCloud(scene)
-            out, ms_s = timed(
-                lambda sg_src=sg_src: small_gicp.align(
+
+            def run_sg(sg_src=sg_src):
+                return small_gicp.align(
                     sg_target,
                     sg_src,
                     sg_tree,
@@ -89,72 +94,63 @@ def main() -> int:
                     max_iterations=args.iterations,
                     rotation_epsilon=0.0,
                     translation_epsilon=0.0,
-                ),
-                args.repeats,
-            )
-            T = np.linalg.inv(out.T_target_source)
-            iters = out.iterations
-            sg_row = ("small_gicp PLANE_ICP", n, out.iterations, ms_s, add_error(T[:3, :3], T[:3, 3], Rg, tg, model_p))
+                )
 
-        res, ms = timed(
-            lambda scene=scene, iters=iters: index.icp(
-                scene,
-                R0,
-                t0,
-                max_iterations=iters,
-                max_corr_dist=args.corr,
-                min_corr_dist=args.corr,
-                shrink=1.0,
-                kernel="l2",
-                eps_rotation=0.0,
-                eps_translation=0.0,
-            ),
-            args.repeats,
+            run_sg()  # its first call may stop at another iteration count than the rest
+            iters = run_sg().iterations
+            fns["small_gicp PLANE_ICP"] = run_sg
+        fns["rust_core"] = lambda scene=scene, iters=iters: index.icp(
+            scene,
+            R0,
+            t0,
+            max_iterations=iters,
+            max_corr_dist=args.corr,
+            min_corr_dist=args.corr,
+            shrink=1.0,
+            kernel="l2",
+            eps_rotation=0.0,
+            eps_translation=0.0,
         )
-        rows.append(("rust_core", n, res["iterations"], ms, add_error(res["R"], res["t"], Rg, tg, model_p)))
-        res_t, ms_t = timed(
-            lambda scene=scene, iters=iters: index.icp(
-                scene, R0, t0, max_iterations=iters, max_corr_dist=args.corr, eps_rotation=0.0, eps_translation=0.0
-            ),
-            args.repeats,
+        fns["rust_core tukey+shrink"] = lambda scene=scene, iters=iters: index.icp(
+            scene, R0, t0, max_iterations=iters, max_corr_dist=args.corr, eps_rotation=0.0, eps_translation=0.0
         )
-        rows.append(
-            ("rust_core tukey+shrink", n, res_t["iterations"], ms_t, add_error(res_t["R"], res_t["t"], Rg, tg, model_p))
-        )
-        res_d, ms_d = timed(lambda scene=scene: index.icp(scene, R0, t0, max_corr_dist=args.corr), args.repeats)
-        rows.append(
-            ("rust_core defaults", n, res_d["iterations"], ms_d, add_error(res_d["R"], res_d["t"], Rg, tg, model_p))
-        )
-
+        fns["rust_core defaults"] = lambda scene=scene: index.icp(scene, R0, t0, max_corr_dist=args.corr)
         if o3d is not None:
             src = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(scene))
             est = o3d.pipelines.registration.TransformationEstimationPointToPlane()
             crit = o3d.pipelines.registration.ICPConvergenceCriteria(
                 relative_fitness=0.0, relative_rmse=0.0, max_iteration=iters
             )
-            reg, ms_o = timed(
-                lambda src=src, est=est, crit=crit: o3d.pipelines.registration.registration_icp(
-                    src, o3d_target, args.corr, T0_w2m, est, crit
-                ),
-                args.repeats,
+            fns["open3d 0.20 p2plane"] = lambda src=src, est=est, crit=crit: (
+                o3d.pipelines.registration.registration_icp(src, o3d_target, args.corr, T0_w2m, est, crit)
             )
+        res = timed_each(fns, args.repeats)
+        for name in ("rust_core", "rust_core tukey+shrink", "rust_core defaults"):
+            r, ms = res[name]
+            rows.append((name, n, r["iterations"], ms, add_error(r["R"], r["t"], Rg, tg, model_p)))
+        if "open3d 0.20 p2plane" in res:
+            reg, ms = res["open3d 0.20 p2plane"]
             T = np.linalg.inv(reg.transformation)  # model -> world
-            rows.append(("open3d 0.20 p2plane", n, iters, ms_o, add_error(T[:3, :3], T[:3, 3], Rg, tg, model_p)))
-        if small_gicp is not None:
-            rows.append(sg_row)
+            rows.append(("open3d 0.20 p2plane", n, iters, ms, add_error(T[:3, :3], T[:3, 3], Rg, tg, model_p)))
+        if "small_gicp PLANE_ICP" in res:
+            out, ms = res["small_gicp PLANE_ICP"]
+            T = np.linalg.inv(out.T_target_source)
+            rows.append(
+                ("small_gicp PLANE_ICP", n, out.iterations, ms, add_error(T[:3, :3], T[:3, 3], Rg, tg, model_p))
+            )
 
     print(f"\nmodel {len(model_p)} points, {args.threads} threads, corr {args.corr} mm, median of {args.repeats}")
-    print(f"{'method':<24} {'points':>7} {'iters':>6} {'ms':>9} {'ADD mm':>9}")
+    print(f"{'method':<24} {'points':>7} {'iters':>6} {'ms':>9} {'ms/iter':>8} {'ADD mm':>9}")
     for m, n, it, ms, err in rows:
-        print(f"{m:<24} {n:>7} {it:>6} {ms:>9.2f} {err:>9.4f}")
-    by = {(m, n): ms for m, n, _, ms, _ in rows}
+        print(f"{m:<24} {n:>7} {it:>6} {ms:>9.2f} {ms / max(it, 1):>8.3f} {err:>9.4f}")
+    by = {(m, n): ms / max(it, 1) for m, n, it, ms, _ in rows}
     print()
     for n in sorted({r[1] for r in rows}):
         ours = by.get(("rust_core", n))
         for other, goal in (("open3d 0.20 p2plane", 0.5), ("small_gicp PLANE_ICP", 1.0)):
             if ours and (other, n) in by:
                 ratio = ours / by[(other, n)]
-                print(f"{n:>6} points: rust_core / {other} = {ratio:.2f} (goal <= {goal})")
+                print(f"{n:>6} points: rust_core / {other} = {ratio:.2f} per iteration (goal <= {goal})")
     return 0
 
 

@@ -698,28 +698,42 @@ impl<'a> Field<'a> {
         let (w, hh) = (h.w, h.h);
         let plane = &h.data[k * hh * w..(k + 1) * hh * w];
         let (wf, hf) = (w as f64, hh as f64);
+        let (wm, hm) = (wf - 1.0, hf - 1.0);
         let eps = self.eps;
-        for (p, a) in pts.iter().zip(acc.iter_mut()) {
-            let z = m[2][0] * p.x + m[2][1] * p.y + m[2][2] * p.z + m[2][3];
-            let iz = 1.0 / z;
-            let ca = (m[0][0] * p.x + m[0][1] * p.y + m[0][2] * p.z + m[0][3]) * iz;
-            let cb = (m[1][0] * p.x + m[1][1] * p.y + m[1][2] * p.z + m[1][3]) * iz;
-            // NaN (z = 0) fails these comparisons; `as usize` saturates, so indices stay valid.
-            let inside = z > 1e-9 && ca >= -0.5 && ca <= wf - 0.5 && cb >= -0.5 && cb <= hf - 0.5;
-            let ca = ca.clamp(0.0, wf - 1.0);
-            let cb = cb.clamp(0.0, hf - 1.0);
-            let (a0, b0) = ((ca as usize).min(w - 1), (cb as usize).min(hh - 1));
-            let (a1, b1) = ((a0 + 1).min(w - 1), (b0 + 1).min(hh - 1));
-            let (fa, fb) = (ca - a0 as f64, cb - b0 as f64);
-            let (r0, r1) = (b0 * w, b1 * w);
-            let top = plane[r0 + a0] as f64 * (1.0 - fa) + plane[r0 + a1] as f64 * fa;
-            let bot = plane[r1 + a0] as f64 * (1.0 - fa) + plane[r1 + a1] as f64 * fa;
-            let v = top * (1.0 - fb) + bot * fb;
-            a.n += 1;
-            a.prod *= if inside && v > eps { v } else { eps };
-            if a.prod < 1e-280 {
-                a.log_acc += a.prod.ln();
-                a.prod = 1.0;
+        // Two passes per block: the projections first (no memory access but the points, so the
+        // compiler can keep it in registers), then the four gathers and the bilinear blend.
+        const B: usize = 64;
+        let mut cell = [0usize; B];
+        let mut step = [(0usize, 0usize); B];
+        let mut frac = [(0.0f64, 0.0f64); B];
+        let mut inside = [false; B];
+        for (pb, ab) in pts.chunks(B).zip(acc.chunks_mut(B)) {
+            for (i, p) in pb.iter().enumerate() {
+                let z = m[2][0] * p.x + m[2][1] * p.y + m[2][2] * p.z + m[2][3];
+                let iz = 1.0 / z;
+                let ca = (m[0][0] * p.x + m[0][1] * p.y + m[0][2] * p.z + m[0][3]) * iz;
+                let cb = (m[1][0] * p.x + m[1][1] * p.y + m[1][2] * p.z + m[1][3]) * iz;
+                inside[i] =
+                    z > 1e-9 && ca >= -0.5 && ca <= wf - 0.5 && cb >= -0.5 && cb <= hf - 0.5;
+                let ca = ca.clamp(0.0, wm);
+                let cb = cb.clamp(0.0, hm);
+                // NaN (z = 0) clamps to NaN and casts to 0: a valid cell, masked by `inside`.
+                let (a0, b0) = ((ca as usize).min(w - 1), (cb as usize).min(hh - 1));
+                cell[i] = b0 * w + a0;
+                step[i] = (usize::from(a0 + 1 < w), if b0 + 1 < hh { w } else { 0 });
+                frac[i] = (ca - a0 as f64, cb - b0 as f64);
+            }
+            for (i, a) in ab.iter_mut().enumerate() {
+                let (c, (da, db), (fa, fb)) = (cell[i], step[i], frac[i]);
+                let top = plane[c] as f64 * (1.0 - fa) + plane[c + da] as f64 * fa;
+                let bot = plane[c + db] as f64 * (1.0 - fa) + plane[c + db + da] as f64 * fa;
+                let v = top * (1.0 - fb) + bot * fb;
+                a.n += 1;
+                a.prod *= if inside[i] && v > eps { v } else { eps };
+                if a.prod < 1e-280 {
+                    a.log_acc += a.prod.ln();
+                    a.prod = 1.0;
+                }
             }
         }
     }

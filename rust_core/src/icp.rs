@@ -284,8 +284,8 @@ fn stats_world_to_model(
             let mut r2 = 0.0;
             for s in chunk {
                 let q = a.apply(s);
-                let (j, d2) = model.nearest(&q);
-                if d2 <= il2 {
+                // Only matches within the inlier distance count: bound the search by it.
+                if let Some((j, _)) = model.nearest_within(&q, il2) {
                     let r = model.normals[j].dot(&(q - model.points[j]));
                     n += 1;
                     r2 += r * r;

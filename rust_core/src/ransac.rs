@@ -204,6 +204,19 @@ pub fn ransac_buckets(
     ransac_core(field, buckets, model_kps, syms, p)
 }
 
+/// Puts the `n` smallest entries first, in order; the rest follow in an unspecified but
+/// deterministic order.
+fn sort_head(idx: &mut [(u64, u32)], n: usize) {
+    if n == 0 {
+        return;
+    }
+    if n < idx.len() {
+        idx.select_nth_unstable(n - 1);
+    }
+    let n = n.min(idx.len());
+    idx[..n].sort_unstable();
+}
+
 fn ransac_core(
     field: &Field<'_>,
     buckets: &[(&[Vector3<f64>], &[f64])],
@@ -212,41 +225,51 @@ fn ransac_core(
     p: &RansacParams,
 ) -> Result<Vec<Hypothesis>> {
     let k = model_kps.len();
-    // Per keypoint: candidates sorted by U (ties by candidate order), truncated, with the
-    // cumulative sampling weights. Sorting (key, index) pairs: no indirection per comparison.
-    let mut per: Vec<PerKp> = Vec::with_capacity(k);
-    let mut all_pts: Vec<Vec<Vector3<f64>>> = Vec::with_capacity(k);
-    for &(pts, us) in buckets {
-        let mut idx: Vec<(u64, u32)> = us
-            .iter()
-            .enumerate()
-            .filter(|(_, u)| u.is_finite())
-            .map(|(i, &u)| (total_key(u), i as u32))
-            .collect();
-        idx.sort_unstable();
-        let n_lo = if p.lo_max_candidates == 0 {
-            idx.len()
-        } else {
-            p.lo_max_candidates.min(idx.len())
-        };
-        all_pts.push(idx[..n_lo].iter().map(|&(_, i)| pts[i as usize]).collect());
-        if p.max_candidates > 0 {
-            idx.truncate(p.max_candidates);
-        }
-        let umin = idx.first().map_or(0.0, |&(_, i)| us[i as usize]);
-        let mut acc = 0.0;
-        let cdf = idx
-            .iter()
-            .map(|&(_, i)| {
-                acc += (-(us[i as usize] - umin) / p.temperature).exp();
-                acc
-            })
-            .collect();
-        per.push(PerKp {
-            pts: idx.iter().map(|&(_, i)| pts[i as usize]).collect(),
-            cdf,
-        });
-    }
+    // Per keypoint, in parallel: the candidates with finite U, the lowest ones sorted by U (ties
+    // by candidate order) as far as the truncations need them, with the cumulative sampling
+    // weights. Only that head is sorted: the sampling weights do not depend on the order of the
+    // rest, which `select_nth_unstable` leaves deterministic for the same input.
+    let prepared: Vec<(PerKp, Vec<Vector3<f64>>)> = buckets
+        .par_iter()
+        .map(|&(pts, us)| {
+            let mut idx: Vec<(u64, u32)> = us
+                .iter()
+                .enumerate()
+                .filter(|(_, u)| u.is_finite())
+                .map(|(i, &u)| (total_key(u), i as u32))
+                .collect();
+            let n_lo = if p.lo_max_candidates == 0 {
+                idx.len()
+            } else {
+                p.lo_max_candidates.min(idx.len())
+            };
+            let n_head = if p.max_candidates > 0 {
+                p.max_candidates.max(n_lo)
+            } else {
+                n_lo
+            };
+            sort_head(&mut idx, n_head);
+            let lo_pts = idx[..n_lo].iter().map(|&(_, i)| pts[i as usize]).collect();
+            if p.max_candidates > 0 {
+                idx.truncate(p.max_candidates);
+            }
+            let umin = idx.first().map_or(0.0, |&(_, i)| us[i as usize]);
+            let mut acc = 0.0;
+            let cdf = idx
+                .iter()
+                .map(|&(_, i)| {
+                    acc += (-(us[i as usize] - umin) / p.temperature).exp();
+                    acc
+                })
+                .collect();
+            let per = PerKp {
+                pts: idx.iter().map(|&(_, i)| pts[i as usize]).collect(),
+                cdf,
+            };
+            (per, lo_pts)
+        })
+        .collect();
+    let (per, all_pts): (Vec<PerKp>, Vec<Vec<Vector3<f64>>>) = prepared.into_iter().unzip();
     let avail: Vec<usize> = (0..k).filter(|&kp| !per[kp].pts.is_empty()).collect();
     if avail.len() < 3 {
         return Ok(Vec::new());
