@@ -13,12 +13,13 @@ import torch
 import torch.nn.functional as nnf
 
 from trainer.config_schema import LossConfig
+from trainer.nets import pixel_grid
 
 
 def keypoint_loss(
     out: tuple[torch.Tensor, torch.Tensor, torch.Tensor], batch: dict[str, torch.Tensor], cfg: LossConfig
 ) -> tuple[torch.Tensor, dict[str, float]]:
-    mask_logit, votes, heat = (o.float() for o in out)
+    mask_logit, votes, heat = (o.float() for o in out)  # votes: the net's keypoint positions
     m = batch["mask"]  # (N, S, S)
     ml = mask_logit[:, 0]
     bce = nnf.binary_cross_entropy_with_logits(ml, m)
@@ -26,14 +27,22 @@ def keypoint_loss(
     dice = 1 - (2 * (p * m).sum((1, 2)) + 1) / (p.sum((1, 2)) + m.sum((1, 2)) + 1)
     dice = dice.mean()
 
+    # Votes: smooth L1 over the mask for (dx, dy), over the mask's valid depth for dz. The net gives
+    # keypoint positions, so the target is the offset + the pixel grid (the same difference). One
+    # loss over all three channels, summed over keypoints before the per-pixel weights: slicing or
+    # broadcasting over these (N, K, 3, S, S) tensors is what a CPU training step spent most on.
     tv = batch["votes"]  # (N, K, 3, S, S), physical units
-    w_xy = m[:, None, None]  # (N, 1, 1, S, S)
-    n_xy = (w_xy.sum() * votes.shape[1] * 2).clamp(min=1)
-    l_xy = (nnf.smooth_l1_loss(votes[:, :, :2], tv[:, :, :2] / cfg.vote_scale_px, reduction="none") * w_xy).sum() / n_xy
-    w_z = (m * batch["depth_valid"])[:, None]  # (N, 1, S, S)
-    n_z = (w_z.sum() * votes.shape[1]).clamp(min=1)
-    dz = nnf.smooth_l1_loss(votes[:, :, 2], tv[:, :, 2] / cfg.vote_depth_scale_mm, reduction="none")
-    l_z = (dz * w_z).sum() / n_z
+    k_votes, h, w_px = votes.shape[1], votes.shape[-2], votes.shape[-1]
+    inv_scale = votes.new_tensor([1 / cfg.vote_scale_px, 1 / cfg.vote_scale_px, 1 / cfg.vote_depth_scale_mm])
+    target = torch.addcmul(pixel_grid(h, w_px, cfg.vote_scale_px, votes.device), tv, inv_scale.view(1, 1, 3, 1, 1))
+    w_z = m * batch["depth_valid"]  # (N, S, S)
+    n_xy = (m.sum() * k_votes * 2).clamp(min=1)
+    n_z = (w_z.sum() * k_votes).clamp(min=1)
+    wgt = torch.stack([m / n_xy, m / n_xy, w_z / n_z], 1)  # (N, 3, S, S)
+    per_channel = (nnf.smooth_l1_loss(votes, target, reduction="none").sum(1) * wgt).sum((0, 2, 3))
+    l_xy = per_channel[0] + per_channel[1]
+    l_z = per_channel[2]
+    l_votes = cfg.votes * l_xy + cfg.vote_depth * l_z
 
     n, k = heat.shape[:2]
     logp = torch.log_softmax(heat.reshape(n, k, -1), dim=-1)
@@ -41,7 +50,7 @@ def keypoint_loss(
     inside = batch["kp_inside"]
     l_h = (ce * inside).sum() / inside.sum().clamp(min=1)
 
-    total = cfg.mask * bce + cfg.mask_dice * dice + cfg.votes * l_xy + cfg.vote_depth * l_z + cfg.heatmap * l_h
+    total = cfg.mask * bce + cfg.mask_dice * dice + l_votes + cfg.heatmap * l_h
     parts = {"mask": bce.item(), "dice": dice.item(), "votes": l_xy.item(), "dz": l_z.item(), "heatmap": l_h.item()}
     return total, parts
 

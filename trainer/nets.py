@@ -1,11 +1,11 @@
 """Networks, trained from scratch (nothing can be downloaded).
 
 KeypointNet: a ResNet18-like encoder (BasicBlocks [2, 2, 2, 2], channels 64·w … 512·w, output stride
-32) and a U-Net decoder with skips to half resolution, as in PVNet; the 1×1 heads run there and are
-upsampled bilinearly to the crop size, plus (net.full_res_channels > 0) a thin full-resolution stage
+32) and a U-Net decoder with skips to half resolution, as in PVNet, upsampled bilinearly to the crop
+size where the 1×1 heads run, plus (net.full_res_channels > 0) a thin full-resolution stage
 whose head output is added (full-resolution convolutions cost most on a CPU). Heads, at the crop size: 1 mask logit,
-3 vote channels per keypoint (dx/vote_scale, dy/vote_scale, dz/vote_depth_scale), 1 heatmap logit per
-keypoint (softmax over the pixels of the crop).
+3 channels per keypoint (its x, y in the crop / vote_scale and dz / vote_depth_scale; the votes are
+these minus each pixel's position), 1 heatmap logit per keypoint (softmax over the pixels of the crop).
 
 Detector: CenterNet-style single-class detector on the letterboxed full image: a small ResNet encoder
 to stride 16, upsampled with skips to stride 4; heads: centre logit, log box size (w, h in input px),
@@ -99,7 +99,10 @@ class KeypointNet(nn.Module):
         self.head_full = nn.Conv2d(full_res_channels, 1 + 4 * n_kp, 1) if full_res_channels else None
 
     def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """→ mask logits (N, 1, S, S), normalised votes (N, K, 3, S, S), heatmap logits (N, K, S, S)."""
+        """→ mask logits (N, 1, S, S), keypoint positions (N, K, 3, S, S) fp32, heatmap logits (N, K, S, S).
+
+        Positions: (x, y) of the keypoint in the crop, from its centre, / vote_scale_px, and the
+        keypoint's depth relative to the pixel / vote_depth_scale; `offsets` turns them into votes."""
         x = with_coords(x)
         s0 = self.stem(x)
         s1 = self.l1(self.pool(s0))
@@ -107,18 +110,34 @@ class KeypointNet(nn.Module):
         s3 = self.l3(s2)
         s4 = self.l4(s3)
         y = self.u0(self.u1(self.u2(self.u3(s4, s3), s2), s1), s0)
-        out = nnf.interpolate(self.head(y), size=x.shape[-2:], mode="bilinear", align_corners=False)
+        # The head is 1×1 (linear, and bilinear weights sum to 1), so head(up(y)) = up(head(y)):
+        # upsampling y's fewer channels is cheaper (the backward of bilinear upsampling is among
+        # the costliest ops on a CPU), and the full-resolution stage reuses it.
+        y = nnf.interpolate(y, size=x.shape[-2:], mode="bilinear", align_corners=False)
+        out = self.head(y)
         if self.uf is not None:
-            out = out + self.head_full(self.uf(y, x))
+            out = out + self.head_full(self.uf.conv(torch.cat([y, x], 1)))
         n, _, h, w = out.shape
         k = self.n_kp
-        votes = out[:, 1 : 1 + 3 * k].reshape(n, k, 3, h, w).float()
-        # The head predicts where each keypoint is in the crop (constant over the object, easy for a
-        # CNN); the offset from the pixel is that minus the pixel's position, computed exactly in fp32.
-        xs = (torch.arange(w, dtype=torch.float32, device=x.device) - (w - 1) / 2) / self.vote_scale_px
-        ys = (torch.arange(h, dtype=torch.float32, device=x.device) - (h - 1) / 2) / self.vote_scale_px
-        grid = torch.stack([xs.view(1, w).expand(h, w), ys.view(h, 1).expand(h, w), torch.zeros(h, w, device=x.device)])
-        return out[:, :1], votes - grid, out[:, 1 + 3 * k :]
+        # split, not slicing: the backward of a slice fills a zero tensor of the whole output per
+        # part, which took a third of a training step on this CPU.
+        mask, pos, heat = torch.split(out, [1, 3 * k, k], dim=1)
+        return mask, pos.reshape(n, k, 3, h, w).float(), heat
+
+    def offsets(self, pos: torch.Tensor) -> torch.Tensor:
+        """Normalised votes (dx, dy, dz) of every pixel from forward()'s keypoint positions."""
+        return pos - pixel_grid(pos.shape[-2], pos.shape[-1], self.vote_scale_px, pos.device)
+
+
+def pixel_grid(h: int, w: int, scale_px: float, device: torch.device | str = "cpu") -> torch.Tensor:
+    """(3, h, w) fp32: each pixel's (x, y) from the crop centre / scale_px, and 0 (depth).
+
+    The net predicts each keypoint's position in the crop (constant over the object, easy for a
+    CNN) rather than the per-pixel offset (linear in the pixel position); offset = position − this
+    grid. Training compares positions with target offsets + grid, which is the same smooth L1."""
+    xs = (torch.arange(w, dtype=torch.float32, device=device) - (w - 1) / 2) / scale_px
+    ys = (torch.arange(h, dtype=torch.float32, device=device) - (h - 1) / 2) / scale_px
+    return torch.stack([xs.view(1, w).expand(h, w), ys.view(h, 1).expand(h, w), torch.zeros(h, w, device=device)])
 
 
 class KeypointExport(nn.Module):
@@ -132,7 +151,8 @@ class KeypointExport(nn.Module):
         )
 
     def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        mask, votes, heat = self.net(x)
+        mask, pos, heat = self.net(x)
+        votes = self.net.offsets(pos)
         n, k, h, w = heat.shape
         prob = torch.softmax(heat.reshape(n, k, h * w), dim=-1).reshape(n, k, h, w)
         return torch.sigmoid(mask), votes * self.scale, prob
