@@ -46,12 +46,19 @@ def principled(name: str, spec: dict) -> bpy.types.Material:
     wear = spec.get("wear", 0.0)
     if wear > 0:
         coord = nt.nodes.new("ShaderNodeTexCoord")
+        # Per-instance pattern: 3D noise at object coordinates shifted by the seed (4D noise with
+        # the seed as W costs about twice as much, and the bump node evaluates it three times per
+        # shading point). A few octaves: finer ones fall below a pixel at bin distance.
+        shift = nt.nodes.new("ShaderNodeVectorMath")
+        shift.operation = "ADD"
+        seed = spec.get("wear_seed", 0.0)
+        shift.inputs[1].default_value = (0.01 * seed, 0.017 * seed, 0.023 * seed)
+        nt.links.new(coord.outputs["Object"], shift.inputs[0])
         noise = nt.nodes.new("ShaderNodeTexNoise")
-        noise.noise_dimensions = "4D"  # the W input (a per-instance seed) exists only in 4D
+        noise.noise_dimensions = "3D"
         noise.inputs["Scale"].default_value = spec.get("wear_scale", 400.0)
-        noise.inputs["Detail"].default_value = 8.0
-        noise.inputs["W"].default_value = spec.get("wear_seed", 0.0)
-        nt.links.new(coord.outputs["Object"], noise.inputs["Vector"])
+        noise.inputs["Detail"].default_value = spec.get("wear_detail", 3.0)
+        nt.links.new(shift.outputs["Vector"], noise.inputs["Vector"])
         rng = nt.nodes.new("ShaderNodeMapRange")
         rng.inputs["To Min"].default_value = max(0.0, spec["roughness"] - wear)
         rng.inputs["To Max"].default_value = min(1.0, spec["roughness"] + wear)
