@@ -1,13 +1,14 @@
 # bench/bench_paper.py: the paper-like experiment (issue 7) at the default generator preset
-# (640x512, fx = fy = 1083, 8 views, 12-20 parts, 8 spp, active stereo). Sized to run in about an hour on
-# a 2-core CPU; the paper used 500 training scenes and a GPU, so raise demo.train_scenes and the epochs
-# when there is time, into a fresh --out (an interrupted run resumes; a run with another config is
+# (640x512, fx = fy = 1083, 8 views, 12-20 parts, 8 spp, active stereo). Sized to run in about 70 min
+# on a 2-core CPU; the paper used 500 training scenes and a GPU, so raise demo.train_scenes and the
+# epochs when there is time, into a fresh --out (an interrupted run resumes; a run with another config is
 # refused rather than mixed).
 generate:
   part: bracket
 train:
   progress: true
-  keypoints: {epochs: 16, batch_size: 16, lr: 3.0e-3, warmup_steps: 100}
+  # 40 epochs: 6160 steps, ~30 min here; 16 epochs (session 2) gave ours 86.0%, 40 gave 91.2%.
+  keypoints: {epochs: 40, batch_size: 16, lr: 3.0e-3, warmup_steps: 100}
   detector: {epochs: 40, batch_size: 8, lr: 3.0e-3, warmup_steps: 50}
   data: {det_width: 320, det_height: 256}
 validate:
