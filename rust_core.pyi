@@ -104,8 +104,10 @@ class ModelIndex:
         """Point-to-plane ICP of the world cloud from model->world (R, t). params: max_iterations=30,
         max_corr_dist=20.0, min_corr_dist=1.0, shrink=0.7, kernel="tukey"|"huber"|"l2",
         kernel_scale=1.0, eps_rotation=1e-6, eps_translation=1e-4, inlier_dist=2.0,
-        min_inlier_fraction=0.8, max_points=0 (all). Returns {"R", "t", "rmse", "inlier_fraction",
-        "iterations", "converged", "success"}; trust the pose only when success is True."""
+        min_inlier_fraction=0.8, max_points=0 (all), coarse_points=0 (iterate on a subsample of
+        this many points until the correspondence distance settles; 0 = all points throughout).
+        Returns {"R", "t", "rmse", "inlier_fraction", "iterations", "converged", "success"}; trust
+        the pose only when success is True."""
 
 def icp(model: ModelIndex, scene: _Array, R: _Array, t: _Array, **params: Any) -> dict[str, Any]:
     """Same as model.icp(scene, R, t, **params)."""
@@ -149,7 +151,8 @@ def estimate_poses(
     **params: Any,
 ) -> list[dict[str, Any]]:
     """Association, uncertainty, RANSAC, filtered ICP and confidence for one object type. params:
-    ransac_pose's and ModelIndex.icp's (icp defaults here: max_corr_dist=10.0, max_points=1000),
+    ransac_pose's and ModelIndex.icp's (icp defaults here: max_corr_dist=10.0, max_points=1000,
+    coarse_points=250),
     assoc_radius=10.0, cloud_keep_fraction=0.7, cloud_max_uncertainty=inf, icp_hypotheses=0 (all),
     max_uncertainty_views=8, w_kp=1.0, w_rmse=1.0, w_outlier=2.0. One dict per object with a pose:
     {"R", "t", "confidence", "uncertainty", "rmse", "inlier_fraction", "detections", "centre",

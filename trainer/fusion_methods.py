@@ -37,6 +37,7 @@ def fusion_params(f: FusionConfig) -> dict:
         "cloud_keep_fraction": f.cloud_keep_fraction,
         "max_corr_dist": f.icp_max_corr_dist_mm,
         "max_points": f.icp_max_points,
+        "coarse_points": f.icp_coarse_points,
         "w_kp": f.w_kp,
         "w_rmse": f.w_rmse,
         "w_outlier": f.w_outlier,

@@ -22,6 +22,8 @@ class FusionConfig(Section):
     cloud_keep_fraction: float = Field(0.7, gt=0, le=1)
     icp_max_corr_dist_mm: float = Field(10.0, gt=0, le=200)
     icp_max_points: int = Field(1000, ge=0)
+    # ICP iterates on this many of them until its correspondence distance settles, then on all (0 = all).
+    icp_coarse_points: int = Field(250, ge=0)
     w_kp: float = Field(1.0, ge=0)
     w_rmse: float = Field(1.0, ge=0)
     w_outlier: float = Field(2.0, ge=0)

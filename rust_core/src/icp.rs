@@ -173,6 +173,10 @@ pub struct IcpParams {
     pub min_inlier_fraction: f64,
     /// At most this many scene points are used (deterministic stride subsampling); 0 = all.
     pub max_points: usize,
+    /// While the correspondence distance is still shrinking (coarse alignment), iterate on a
+    /// stride subsample of this many of those points; the iterations after it has settled, and the
+    /// convergence test, use them all. 0 = always all.
+    pub coarse_points: usize,
 }
 
 impl Default for IcpParams {
@@ -189,6 +193,7 @@ impl Default for IcpParams {
             inlier_dist: 2.0,
             min_inlier_fraction: 0.8,
             max_points: 0,
+            coarse_points: 0,
         }
     }
 }
@@ -335,19 +340,32 @@ pub fn icp(
     }
     check_finite(scene, "scene")?;
     let pts = subsample(scene, p.max_points);
+    let coarse = if p.coarse_points > 0 && p.coarse_points < pts.len() {
+        subsample(&pts, p.coarse_points)
+    } else {
+        Vec::new()
+    };
     // a: world → model; updated on the left: a ← δ ∘ a.
     let mut a = init.inverse();
     let mut dmax = p.max_corr_dist;
     let mut converged = false;
     let mut iterations = 0;
     let mut prev = vec![u32::MAX; pts.len()];
+    let mut prev_coarse = vec![u32::MAX; coarse.len()];
+    // Coarse until the correspondence distance settles (never, without a subsample).
+    let mut fine = coarse.is_empty();
     while iterations < p.max_iterations {
         iterations += 1;
         let c = p.kernel_scale * dmax;
         let d2max = dmax * dmax;
-        let parts: Vec<Acc> = pts
+        let (set, last) = if fine {
+            (&pts, &mut prev)
+        } else {
+            (&coarse, &mut prev_coarse)
+        };
+        let parts: Vec<Acc> = set
             .par_chunks(CHUNK)
-            .zip(prev.par_chunks_mut(CHUNK))
+            .zip(last.par_chunks_mut(CHUNK))
             .map(|(chunk, prev)| {
                 let mut acc = Acc::default();
                 for (s, pj) in chunk.iter().zip(prev.iter_mut()) {
@@ -425,6 +443,10 @@ pub fn icp(
             .max(p.min_corr_dist);
         let settled = next >= dmax * 0.999;
         dmax = next;
+        if !fine {
+            fine = settled;
+            continue;
+        }
         if settled && w.norm() < p.eps_rotation && v.norm() < p.eps_translation {
             converged = true;
             break;
@@ -546,24 +568,29 @@ pub(crate) mod tests {
         let mut rng = Rng::new(100);
         let m = model(&mut rng);
         let d = 100.0; // the bracket's diameter is ≈ 102 mm
-        let params = IcpParams {
-            max_corr_dist: 0.25 * d,
-            max_iterations: 60,
-            ..IcpParams::default()
-        };
-        for trial in 0..16 {
-            let gt = gt_pose(&mut rng);
-            let scene = scene_of(&mut rng, &gt, 2.0);
-            let init = perturb(&mut rng, &gt, 10.0, 0.1 * d);
-            assert!(add(&init, &gt, m.points()).unwrap() > 5.0);
-            let res = icp(&m, &scene, &init, &params).unwrap();
-            let err = add(&res.pose, &gt, m.points()).unwrap();
-            assert!(res.success && res.converged, "trial {trial}: {res:?}");
-            assert!(err < 0.05, "trial {trial}: ADD {err}");
-            assert!(
-                res.inlier_fraction > 0.95 && res.rmse < 0.1,
-                "trial {trial}: {res:?}"
-            );
+        for coarse_points in [0, 250] {
+            // With a coarse subsample the last iterations still use every point.
+            let params = IcpParams {
+                max_corr_dist: 0.25 * d,
+                max_iterations: 60,
+                coarse_points,
+                ..IcpParams::default()
+            };
+            for trial in 0..16 {
+                let gt = gt_pose(&mut rng);
+                let scene = scene_of(&mut rng, &gt, 2.0);
+                let init = perturb(&mut rng, &gt, 10.0, 0.1 * d);
+                assert!(add(&init, &gt, m.points()).unwrap() > 5.0);
+                let res = icp(&m, &scene, &init, &params).unwrap();
+                let err = add(&res.pose, &gt, m.points()).unwrap();
+                let tag = format!("coarse {coarse_points}, trial {trial}");
+                assert!(res.success && res.converged, "{tag}: {res:?}");
+                assert!(err < 0.05, "{tag}: ADD {err}");
+                assert!(
+                    res.inlier_fraction > 0.95 && res.rmse < 0.1,
+                    "{tag}: {res:?}"
+                );
+            }
         }
     }
 

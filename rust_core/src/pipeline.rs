@@ -44,6 +44,7 @@ impl Default for PipelineParams {
             icp: IcpParams {
                 max_corr_dist: 10.0,
                 max_points: 1000,
+                coarse_points: 250,
                 ..IcpParams::default()
             },
             cloud_keep_fraction: 0.7,

@@ -206,6 +206,7 @@ fn icp_params(kw: &mut Kw<'_, '_>, base: IcpParams) -> PyResult<IcpParams> {
         inlier_dist: kw.f64("inlier_dist", base.inlier_dist)?,
         min_inlier_fraction: kw.f64("min_inlier_fraction", base.min_inlier_fraction)?,
         max_points: kw.usize("max_points", base.max_points)?,
+        coarse_points: kw.usize("coarse_points", base.coarse_points)?,
     })
 }
 
