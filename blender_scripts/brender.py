@@ -29,6 +29,9 @@ def setup_render(spec: dict, width: int, height: int) -> None:
         cy.denoising_prefilter = "FAST"
         cy.denoising_quality = "FAST"
     cy.seed = spec["seed"]
+    # With at most a handful of lights the light tree only costs: 12% of the CPU per view, and the
+    # images were the same (mean |diff| 0.5 of 255 levels, same high-frequency noise).
+    cy.use_light_tree = False
     scene.render.threads_mode = "FIXED"
     scene.render.threads = spec["threads"]
     scene.render.resolution_x = width
