@@ -209,6 +209,28 @@ def test_estimate_poses_finds_both_objects(model, dtype):
         assert o["cloud_filtered"] < o["cloud_points"] and len(o["hypotheses"]) >= 1
 
 
+@pytest.mark.parametrize("dtype", DTYPES)
+def test_estimate_poses_twins_only_add_starts(model, dtype):
+    """An identity twin repeats each start (same best pose); a half turn about the bracket's long
+    axis, a wrong start for this asymmetric part, loses to the right pose on confidence."""
+    from trainer.twins import half_turn
+
+    p, n, kps = model
+    poses = [gt_pose(0.3, [-60, 0, 20]), gt_pose(2.0, [70, 10, 20])]
+    cams = cameras(8, np.array([0, 0, 20.0]))
+    dets = detections(cams, p, n, kps, poses, seed=1)
+    index = rust_core.ModelIndex(p, n)
+    base = rust_core.estimate_poses(cams, dets, kps, index, seed=1)
+    twins = np.stack([np.eye(4), half_turn(np.array([1.0, 0.0, 0.0]))]).astype(dtype)
+    out = rust_core.estimate_poses(cams, dets, kps, index, seed=1, twins=twins)
+    assert len(out) == len(base) == 2
+    for a, b in zip(sorted(base, key=lambda o: o["t"][0]), sorted(out, key=lambda o: o["t"][0]), strict=True):
+        np.testing.assert_allclose(a["R"], b["R"], atol=1e-9)
+        assert a["confidence"] == pytest.approx(b["confidence"])
+    with pytest.raises(ValueError):
+        rust_core.estimate_poses(cams, dets, kps, index, twins=np.ones((1, 3, 3)))
+
+
 def test_estimate_poses_accepts_flat_candidates_and_rejects_bad_input(model):
     p, n, kps = model
     Rg, tg = gt_pose(1.0, [0, 0, 20])

@@ -24,6 +24,7 @@ from trainer.evaluation import Tally, score_scene
 from trainer.fusion_methods import Estimate, fusion_params, multi_view, pose_fusion, single_view
 from trainer.oracle import oracle_detections
 from trainer.test_scenes import load_scene, scene_dirs
+from trainer.twins import near_symmetry_twins
 
 METHODS = ("single_view", "pose_fusion", "ours", "oracle")
 
@@ -132,6 +133,10 @@ def validate(cfg: Config, data: str | Path, run: str | Path | None, out: str | P
     dirs = scene_dirs(data, split, vc.max_scenes)
     out.mkdir(parents=True, exist_ok=True)
     params = fusion_params(vc.fusion)
+    twins = near_symmetry_twins(obj.mesh, obj.diameter, vc.fusion.twin_max_fraction)
+    if len(twins):
+        params["twins"] = twins
+        log(f"near-symmetry twins: {len(twins)} (180-degree turns within {vc.fusion.twin_max_fraction} x diameter)")
     methods = [m for m in METHODS if (m == "ours" and not oracle_only) or m == "oracle"
                or (baselines and not oracle_only and m in ("single_view", "pose_fusion"))]
     tallies = {m: Tally() for m in methods}

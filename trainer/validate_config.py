@@ -24,6 +24,10 @@ class FusionConfig(Section):
     icp_max_points: int = Field(1000, ge=0)
     # ICP iterates on this many of them until its correspondence distance settles, then on all (0 = all).
     icp_coarse_points: int = Field(250, ge=0)
+    # ICP also starts from each hypothesis turned by the part's near-symmetries: 180° turns whose
+    # surface stays within this fraction of the diameter (trainer/twins.py; 0.1: the tolerance of a
+    # correct pose); 0 = off.
+    twin_max_fraction: float = Field(0.1, ge=0, le=1)
     w_kp: float = Field(1.0, ge=0)
     w_rmse: float = Field(1.0, ge=0)
     w_outlier: float = Field(2.0, ge=0)

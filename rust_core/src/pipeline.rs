@@ -32,6 +32,10 @@ pub struct PipelineParams {
     /// Hypotheses are always scored on all views.
     pub max_uncertainty_views: usize,
     pub weights: ScoreWeights,
+    /// Model-frame transforms of the part's near-symmetries (e.g. a 180° turn that looks alike from
+    /// the cameras): ICP also starts from each refined hypothesis composed with each of them, and
+    /// the confidence picks among all. Empty = off.
+    pub twins: Vec<Pose>,
 }
 
 impl Default for PipelineParams {
@@ -52,6 +56,7 @@ impl Default for PipelineParams {
             icp_hypotheses: 0,
             max_uncertainty_views: 8,
             weights: ScoreWeights::default(),
+            twins: Vec::new(),
         }
     }
 }
@@ -403,19 +408,23 @@ pub fn estimate_poses(
                 p.icp_hypotheses.min(hyps.len())
             };
             let mut best: Option<ObjectEstimate> = None;
-            for (hi, h) in hyps.iter().take(n_icp).enumerate() {
-                // Candidates for this hypothesis: the ICP pose, and the RANSAC pose when ICP did
-                // not succeed (a failed ICP may have wandered off a good start).
+            let starts = hyps.iter().take(n_icp).enumerate().flat_map(|(hi, h)| {
+                std::iter::once((hi, h.pose))
+                    .chain(p.twins.iter().map(move |tw| (hi, h.pose.compose(tw))))
+            });
+            for (hi, start) in starts {
+                // Candidates for this start: the ICP pose, and the start itself when ICP did not
+                // succeed (a failed ICP may have wandered off a good start).
                 let mut options: Vec<(Pose, f64, f64)> = Vec::new();
                 let mut icp_res = None;
                 if filtered.is_empty() {
-                    options.push((h.pose, f64::INFINITY, 0.0));
+                    options.push((start, f64::INFINITY, 0.0));
                 } else {
-                    let r = icp(model, &filtered, &h.pose, &p.icp)?;
+                    let r = icp(model, &filtered, &start, &p.icp)?;
                     options.push((r.pose, r.rmse, r.inlier_fraction));
                     if !r.success {
-                        let (rmse, frac) = icp_stats(model, &filtered, &h.pose, &p.icp);
-                        options.push((h.pose, rmse, frac));
+                        let (rmse, frac) = icp_stats(model, &filtered, &start, &p.icp);
+                        options.push((start, rmse, frac));
                     }
                     icp_res = Some(r);
                 }

@@ -857,10 +857,16 @@ fn estimate_poses<'py>(
         icp_hypotheses: kw.usize("icp_hypotheses", b.icp_hypotheses)?,
         max_uncertainty_views: kw.usize("max_uncertainty_views", b.max_uncertainty_views)?,
         weights: weights(&mut kw)?,
+        twins: Vec::new(),
     };
     let step = kw.f64("max_sym_disc_step", metrics::DEFAULT_SYM_DISC_STEP)?;
+    let twins = kw.get("twins")?;
     kw.finish()?;
     let syms = self::symmetries(symmetries, step)?;
+    let p = PipelineParams {
+        twins: self::symmetries(twins.as_ref(), step)?,
+        ..p
+    };
     let m = &model.get().inner;
     let est = py
         .detach(|| pipeline::estimate_poses(&cams, &dets, &kps, m, &syms, &p))
