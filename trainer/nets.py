@@ -60,7 +60,8 @@ class Up(nn.Module):
         self.conv = conv_bn(cin + cskip, cout)
 
     def forward(self, x: torch.Tensor, skip: torch.Tensor) -> torch.Tensor:
-        x = nnf.interpolate(x, size=skip.shape[-2:], mode="bilinear", align_corners=False)
+        if x.shape[-2:] != skip.shape[-2:]:
+            x = nnf.interpolate(x, size=skip.shape[-2:], mode="bilinear", align_corners=False)
         return self.conv(torch.cat([x, skip], 1))
 
 
@@ -116,7 +117,7 @@ class KeypointNet(nn.Module):
         y = nnf.interpolate(y, size=x.shape[-2:], mode="bilinear", align_corners=False)
         out = self.head(y)
         if self.uf is not None:
-            out = out + self.head_full(self.uf.conv(torch.cat([y, x], 1)))
+            out = out + self.head_full(self.uf(y, x))
         n, _, h, w = out.shape
         k = self.n_kp
         # split, not slicing: the backward of a slice fills a zero tensor of the whole output per

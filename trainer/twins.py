@@ -14,13 +14,12 @@ import numpy as np
 import trimesh
 from scipy.spatial import cKDTree
 
+from generator.symmetry import about_point, rotation
+
 
 def half_turn(axis: np.ndarray) -> np.ndarray:
-    """4×4 rotation by 180° about a unit axis through the origin."""
-    a = axis / np.linalg.norm(axis)
-    T = np.eye(4)
-    T[:3, :3] = 2.0 * np.outer(a, a) - np.eye(3)
-    return T
+    """4×4 rotation by 180° about an axis through the origin."""
+    return about_point(rotation(axis, np.pi), np.zeros(3))
 
 
 def near_symmetry_twins(

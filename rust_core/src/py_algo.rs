@@ -846,6 +846,7 @@ fn estimate_poses<'py>(
     let kps = pts(model_keypoints, "model_keypoints")?;
     let b = PipelineParams::default();
     let mut kw = Kw::new(kwargs);
+    let step = kw.f64("max_sym_disc_step", metrics::DEFAULT_SYM_DISC_STEP)?;
     let p = PipelineParams {
         assoc_radius: kw.f64("assoc_radius", b.assoc_radius)?,
         views: view_mode(&mut kw)?,
@@ -857,16 +858,10 @@ fn estimate_poses<'py>(
         icp_hypotheses: kw.usize("icp_hypotheses", b.icp_hypotheses)?,
         max_uncertainty_views: kw.usize("max_uncertainty_views", b.max_uncertainty_views)?,
         weights: weights(&mut kw)?,
-        twins: Vec::new(),
+        twins: self::symmetries(kw.get("twins")?.as_ref(), step)?,
     };
-    let step = kw.f64("max_sym_disc_step", metrics::DEFAULT_SYM_DISC_STEP)?;
-    let twins = kw.get("twins")?;
     kw.finish()?;
     let syms = self::symmetries(symmetries, step)?;
-    let p = PipelineParams {
-        twins: self::symmetries(twins.as_ref(), step)?,
-        ..p
-    };
     let m = &model.get().inner;
     let est = py
         .detach(|| pipeline::estimate_poses(&cams, &dets, &kps, m, &syms, &p))
