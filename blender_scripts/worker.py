@@ -20,8 +20,9 @@ def _inside_bin(loc_mm, bin_spec: dict) -> bool:
     return abs(x) <= ix / 2 and abs(y) <= iy / 2 and -1.0 <= z <= iz + 40.0
 
 
-def render_ir_pair(out, v, cam, cam_ob, projector, job, stereo) -> dict[str, str]:
-    """The IR pair under the projector (other lights off, weak ambient), same materials as RGB."""
+def render_ir(out, v, cam, cam_ob, projector, job, stereo) -> dict[str, str]:
+    """The IR images under the projector (other lights off, weak ambient), same materials as RGB: the
+    right one, and the left one too unless it came from the RGB render (brender.setup_shared_ir_left)."""
     import bpy
 
     from blender_scripts import bprojector, brender
@@ -33,23 +34,24 @@ def render_ir_pair(out, v, cam, cam_ob, projector, job, stereo) -> dict[str, str
     for ob in lights:
         ob.hide_render = True
     projector.hide_render = False
-    bprojector.place_like_camera(projector, cam["R_w2c"], cam["t_w2c"], stereo["projector_offset_mm"])
     bg.inputs["Strength"].default_value = stereo["ambient"]
     scene.cycles.samples = stereo["samples"]
     scene.cycles.use_denoising = stereo["denoise"]
-    passes = scene.node_tree.nodes["passes"]
-    passes.mute = True  # the depth and index passes belong to the RGB view
+    scene.render.use_compositing = False  # the plain combined image; the passes belong to the RGB view
+    sides = [("right", bprojector.right_t_w2c(cam["t_w2c"], stereo["baseline_mm"]))]
+    if not stereo["shared_left"]:
+        sides.insert(0, ("left", cam["t_w2c"]))
     paths = {}
-    for side, t_w2c in (("left", cam["t_w2c"]), ("right", bprojector.right_t_w2c(cam["t_w2c"], stereo["baseline_mm"]))):
+    for side, t_w2c in sides:
         brender.set_camera(cam_ob, job["K"], job["width"], job["height"], cam["R_w2c"], t_w2c)
         path = os.path.join(out, f"ir_{side}_{v:03d}.png")
         scene.render.filepath = path
         bpy.ops.render.render(write_still=True)
         paths[f"ir_{side}"] = path
-    passes.mute = False
+    scene.render.use_compositing = True
     for ob in lights:
         ob.hide_render = False
-    projector.hide_render = True
+    projector.hide_render = not stereo["shared_left"]
     scene.cycles.samples, scene.cycles.use_denoising, bg.inputs["Strength"].default_value = saved
     return paths
 
@@ -105,18 +107,24 @@ def run(job_path: str) -> None:
         K = job["K"]
         fov_tan = 1.15 * max(job["width"] / 2 / K[0], job["height"] / 2 / K[4])
         projector = bprojector.build_projector(stereo["projector"], fov_tan)
+        if stereo["shared_left"]:
+            brender.setup_shared_ir_left(projector, stereo["ambient"], job["world"]["strength"],
+                                         job["render"]["denoise"], stereo["denoise"])
     views = []
     timings["render"] = timings["ir"] = 0.0
     cpu["render"] = cpu["ir"] = 0.0
     for v, cam in enumerate(job["cameras"]):
         t, c = time.time(), time.process_time()
         brender.set_camera(cam_ob, job["K"], job["width"], job["height"], cam["R_w2c"], cam["t_w2c"])
+        if projector is not None:
+            # The projector sits on the rig between the IR cameras and lights both IR images.
+            bprojector.place_like_camera(projector, cam["R_w2c"], cam["t_w2c"], stereo["projector_offset_mm"])
         views.append(brender.render_view(out, v))
         timings["render"] += time.time() - t
         cpu["render"] += time.process_time() - c  # all of Cycles' threads
         if stereo:
             t, c = time.time(), time.process_time()
-            views[-1].update(render_ir_pair(out, v, cam, cam_ob, projector, job, stereo))
+            views[-1].update(render_ir(out, v, cam, cam_ob, projector, job, stereo))
             timings["ir"] += time.time() - t
             cpu["ir"] += time.process_time() - c
     peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0

@@ -164,6 +164,9 @@ class LightConfig(Section):
             raise ValueError("count must be at least 1")
         if self.irradiance_w_m2[0] <= 0:
             raise ValueError("irradiance_w_m2 must be positive")
+        if self.world_strength[0] <= 0:
+            # The left IR image takes its weak ambient light from the world's share of the RGB render.
+            raise ValueError("world_strength must be positive")
         return self
 
 
@@ -197,7 +200,10 @@ class SgbmConfig(Section):
     """OpenCV StereoSGBM; P1 = p1_factor * block^2 and P2 = p2_factor * block^2 (single channel)."""
 
     mode: Literal["SGBM", "HH", "3WAY", "HH4"] = "3WAY"
-    block_size: int = Field(5, ge=1, le=31)
+    # 9 rather than 5 (3 views of a default-preset scene, metal parts, left IR from the RGB render):
+    # valid part pixels 73 -> 85%, median error 1.53 -> 1.29 mm (5 px blocks with the left IR rendered
+    # on its own: 77%, 1.42 mm); 11 px gains little more (87%, 1.25 mm) and blurs edges further.
+    block_size: int = Field(9, ge=1, le=31)
     p1_factor: float = Field(8.0, ge=0)
     p2_factor: float = Field(32.0, ge=0)
     disp12_max_diff: int = Field(1, ge=-1, le=64)  # the left-right consistency check (px); -1 = off
@@ -231,6 +237,11 @@ class StereoConfig(Section):
     # 4 spp + fast OIDN: 95% valid part pixels at 640x512 for a CPU cost at or below the RGB view's.
     samples: int = Field(4, ge=1, le=4096)
     denoise: bool = True
+    # The left IR camera is the RGB camera: take the left IR image from the RGB render (light groups,
+    # at render.samples) instead of a render of its own at `samples`. One render fewer per view (13.2 ->
+    # 10.5 CPU-s at the default preset); the left image is a little noisier (the projector shares the
+    # render's light samples with the RGB lights), which SGBM's 9 px blocks more than make up for.
+    shared_left_render: bool = True
     ambient: float = Field(0.02, ge=0, le=10)  # world strength in the IR pass
     keep_ir: bool = False  # also store ir_left/ and ir_right/
     projector: ProjectorConfig = ProjectorConfig()

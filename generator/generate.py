@@ -114,6 +114,7 @@ def _stereo_job(g) -> dict:
         "projector_offset_mm": st.baseline_mm / 2 if st.projector_offset_mm is None else st.projector_offset_mm,
         "samples": st.samples,
         "denoise": st.denoise,
+        "shared_left": st.shared_left_render,
         "ambient": st.ambient,
         "projector": projector,
     }

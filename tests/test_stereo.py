@@ -22,7 +22,9 @@ SMALL = [
     "generate.seed=1",
     "generate.camera.width=480", "generate.camera.height=384", "generate.camera.fx=812.25", "generate.camera.fy=812.25",
     "generate.view_plan.views=1", "generate.view_plan.polar_deg=[0, 0]", "generate.view_plan.distance_mm=[700, 700]",
-    "generate.view_plan.lookat_jitter_mm=0", "generate.parts.count=[4, 4]", "generate.render.samples=2",
+    "generate.view_plan.lookat_jitter_mm=0", "generate.parts.count=[4, 4]",
+    # The left IR image comes from the RGB render (stereo.shared_left_render), so it gets these samples.
+    "generate.render.samples=16",
     "generate.stereo.samples=16", "generate.stereo.denoise=false", "generate.stereo.keep_ir=true",
 ]
 NO_WEAR = "generate.material.wear=[0, 0]"
@@ -94,3 +96,25 @@ def test_stereo_depth_is_deterministic(qualities, tmp_path_factory):
     generate(load_config(None, SMALL + DIFFUSE), again, "test")
     second = sorted((again / "test" / "000000" / "depth").glob("*.png"))
     assert first and [p.read_bytes() for p in first] == [p.read_bytes() for p in second]
+
+
+def test_left_ir_from_the_rgb_render_matches_a_render_of_its_own(qualities, tmp_path_factory):
+    # Light transport is linear in the lights: the RGB render's projector light group plus its world
+    # share scaled to the IR ambient is the IR image, up to sampling noise.
+    import cv2
+
+    shared = tmp_path_factory.getbasetemp() / "stereo0" / "diffuse" / "test" / "000000" / "ir_left" / "000000.png"
+    own = tmp_path_factory.mktemp("own_left")
+    generate(load_config(None, SMALL + DIFFUSE + ["generate.stereo.shared_left_render=false"]), own, "test")
+    a = cv2.imread(str(shared), cv2.IMREAD_GRAYSCALE).astype(np.float64)
+    b = cv2.imread(str(own / "test" / "000000" / "ir_left" / "000000.png"), cv2.IMREAD_GRAYSCALE).astype(np.float64)
+    # Same light in linear units (the sRGB means differ by the noise: the curve is concave).
+    lin = lambda x: ((x / 255 + 0.055) / 1.055) ** 2.4  # noqa: E731
+    assert abs(lin(a).mean() - lin(b).mean()) < 0.03 * lin(b).mean()
+    blur = lambda x: cv2.GaussianBlur(x, (0, 0), 3.0)  # noqa: E731 - beyond the dots and the noise
+    assert np.abs(blur(a) - blur(b)).mean() < 4.0
+    # The dots themselves line up: the images correlate far better than shifted copies do.
+    def ncc(x, y):
+        x, y = x - x.mean(), y - y.mean()
+        return float((x * y).sum() / np.sqrt((x * x).sum() * (y * y).sum()))
+    assert ncc(a, b) > 0.8 and ncc(a, b) > ncc(a, np.roll(b, 2, axis=1)) + 0.2

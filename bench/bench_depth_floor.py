@@ -1,0 +1,79 @@
+"""How accurate can ICP be on a dataset's depth? The geometry's floor under any network.
+
+    .venv/bin/python bench/bench_depth_floor.py --data out/bench_paper/bracket/data [--scenes 4]
+
+For every evaluated object of the test scenes (the validation's rule), the cloud of its ground-truth
+visible-mask pixels in all views, from the sensor depth (depth/) and from the ideal depth (depth_gt/),
+is aligned by the pipeline's ICP starting *at the true pose*. Where ICP ends is the error that
+perfect detections, masks and keypoints would still get after ICP on that sensor: the mean
+translation / rotation error of correct detections (issue 7's 0.5 mm / 2 deg) cannot go below it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from generator import bop_io
+from generator.config import load_config
+from trainer.fusion_methods import fusion_params
+from trainer.test_scenes import load_scene, scene_dirs
+from trainer.validate import load_object
+
+
+def rotation_deg(R: np.ndarray, R_gt: np.ndarray) -> float:
+    return float(np.degrees(np.arccos(np.clip((np.trace(R.T @ R_gt) - 1) / 2, -1, 1))))
+
+
+def object_cloud(scene, g: int, depth_of) -> np.ndarray:
+    """World points of ground truth g's visible pixels with valid depth, all views."""
+    out = []
+    for v, view in enumerate(scene.views):
+        depth = depth_of(scene, v)
+        rows, cols = np.nonzero(scene.mask_visib(v, g) & (depth > 0))
+        z = depth[rows, cols].astype(np.float64)
+        p = (np.stack([cols, rows, np.ones_like(cols)], 1) @ np.linalg.inv(view.K).T) * z[:, None]
+        out.append((p - view.t_w2c.reshape(3)) @ view.R_w2c)
+    return np.concatenate(out) if out else np.zeros((0, 3))
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--data", required=True)
+    ap.add_argument("--config", default=None)
+    ap.add_argument("--scenes", type=int, default=0, help="0 = all test scenes")
+    args = ap.parse_args()
+    vc = load_config(args.config, []).validation
+    obj = load_object(Path(args.data), 1, None, vc.error)
+    f = fusion_params(vc.fusion)
+    icp = {k: f[k] for k in ("max_corr_dist", "max_points", "coarse_points")}
+    sources = {
+        "sensor depth": lambda sc, v: sc.depth_mm(v),
+        "ideal depth": lambda sc, v: bop_io.read_exr(bop_io.depth_gt_path(sc.dir, sc.views[v].im_id)),
+    }
+    rows: dict[str, list[tuple[float, float]]] = {k: [] for k in sources}
+    for sd in scene_dirs(args.data, vc.split, args.scenes):
+        sc = load_scene(sd, None)
+        for g in np.flatnonzero(sc.evaluated(obj.obj_id, vc.min_visib_fract)):
+            for name, depth_of in sources.items():
+                cloud = object_cloud(sc, int(g), depth_of)
+                if len(cloud) < 10:
+                    continue
+                r = obj.index.icp(cloud, sc.R_m2w[g], sc.t_m2w[g], **icp)
+                te = float(np.linalg.norm(np.asarray(r["t"]).reshape(3) - sc.t_m2w[g]))
+                rows[name].append((te, rotation_deg(np.asarray(r["R"]), sc.R_m2w[g])))
+    print(f"ICP from the true pose on ground-truth-masked clouds, {args.data}")
+    print(f"{'depth':<14}{'objects':>8}{'te mean':>9}{'te med':>8}{'re mean':>9}{'re med':>8}   (mm, deg)")
+    for name, r in rows.items():
+        a = np.asarray(r)
+        if len(a):
+            print(f"{name:<14}{len(a):>8}{a[:, 0].mean():>9.2f}{np.median(a[:, 0]):>8.2f}"
+                  f"{a[:, 1].mean():>9.2f}{np.median(a[:, 1]):>8.2f}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
