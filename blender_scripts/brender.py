@@ -95,8 +95,9 @@ def setup_shared_ir_left(projector: bpy.types.Object, ambient: float, world_stre
     """One render per view gives both the RGB image and the left IR image: the left IR camera is the
     RGB camera, so only the light differs, and light transport is linear in the lights. Light groups
     split the render by source (RGB lights, world, projector); RGB = lights + world, IR left =
-    projector + world x (ambient / world strength), i.e. the IR pass's weak ambient. Each sum is
-    denoised here (Cycles' own denoiser sees only the combined image). Saves one of three renders."""
+    projector + world x (ambient / world strength), i.e. the IR pass's weak ambient. A sum that is to
+    be denoised is denoised here (Cycles' own denoiser sees only the combined image). Saves one of
+    three renders per view."""
     scene = bpy.context.scene
     vl = scene.view_layers[0]
     for name in ("rgb", "world", "ir"):
