@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
+import rust_core
 from generator import bop_io
 from generator.config import load_config
 from trainer.fusion_methods import fusion_params
@@ -24,19 +25,11 @@ from trainer.test_scenes import load_scene, scene_dirs
 from trainer.validate import load_object
 
 
-def rotation_deg(R: np.ndarray, R_gt: np.ndarray) -> float:
-    return float(np.degrees(np.arccos(np.clip((np.trace(R.T @ R_gt) - 1) / 2, -1, 1))))
-
-
 def object_cloud(scene, g: int, depth_of) -> np.ndarray:
     """World points of ground truth g's visible pixels with valid depth, all views."""
-    out = []
-    for v, view in enumerate(scene.views):
-        depth = depth_of(scene, v)
-        rows, cols = np.nonzero(scene.mask_visib(v, g) & (depth > 0))
-        z = depth[rows, cols].astype(np.float64)
-        p = (np.stack([cols, rows, np.ones_like(cols)], 1) @ np.linalg.inv(view.K).T) * z[:, None]
-        out.append((p - view.t_w2c.reshape(3)) @ view.R_w2c)
+    out = [rust_core.depth_to_cloud(depth_of(scene, v), view.K, view.R_w2c, view.t_w2c,
+                                    mask=scene.mask_visib(v, g))["points"]
+           for v, view in enumerate(scene.views)]
     return np.concatenate(out) if out else np.zeros((0, 3))
 
 
@@ -63,8 +56,9 @@ def main() -> int:
                 if len(cloud) < 10:
                     continue
                 r = obj.index.icp(cloud, sc.R_m2w[g], sc.t_m2w[g], **icp)
-                te = float(np.linalg.norm(np.asarray(r["t"]).reshape(3) - sc.t_m2w[g]))
-                rows[name].append((te, rotation_deg(np.asarray(r["R"]), sc.R_m2w[g])))
+                # The validation's "mm, deg": symmetry-aware translation and rotation errors.
+                e = rust_core.pose_errors(r["R"], r["t"], sc.R_m2w[g], sc.t_m2w[g], obj.points, obj.symmetries)
+                rows[name].append((e["te_sym"], e["re_sym"]))
     print(f"ICP from the true pose on ground-truth-masked clouds, {args.data}")
     print(f"{'depth':<14}{'objects':>8}{'te mean':>9}{'te med':>8}{'re mean':>9}{'re med':>8}   (mm, deg)")
     for name, r in rows.items():
