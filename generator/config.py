@@ -210,7 +210,12 @@ class SgbmConfig(Section):
     uniqueness_ratio: int = Field(10, ge=0, le=100)
     speckle_window_size: int = Field(100, ge=0, le=10_000)
     speckle_range: int = Field(2, ge=0, le=64)
-    pre_filter_cap: int = Field(63, ge=1, le=63)
+    # 31 rather than 63: clipping the x-derivative pre-filter harder makes SGBM robust to the render
+    # noise of the undenoised IR pair (9 views of 3 default-preset scenes, metal parts: part pixels with
+    # depth within 2 mm of the truth 39 -> 45%, more than 5 mm off 3.6 -> 6.6%). 15 gives 50% / 10%
+    # there, but on polished metal (roughness 0.15, no wear) it fills the specular areas with the
+    # depth of the pattern's mirror image: 47% of part pixels > 5 mm off, against 32% at 31.
+    pre_filter_cap: int = Field(31, ge=1, le=63)
 
     @model_validator(mode="after")
     def _odd(self) -> SgbmConfig:
@@ -234,12 +239,13 @@ class StereoConfig(Section):
     baseline_mm: float = Field(101.0, gt=1, le=2000)  # Ensenso N35-like
     projector_offset_mm: float | None = None  # along +x from the left camera; None: baseline / 2
     depth_range_mm: Range = (450.0, 1100.0)  # sets the SGBM disparity search range
-    # 4 spp + fast OIDN. Without OIDN the depth is sparser but more accurate (3 views of a default-preset
-    # scene, metal parts, SGBM block 9: 72% valid part pixels, median error 1.02 mm, p90 3.09 mm, against
-    # 85%, 1.29 mm, 4.96 mm) and 0.85 CPU-s per view cheaper, but the pipeline does worse on it: the
-    # same network on the same 4 benchmark test scenes, ours 89.5% without vs 94.7% with (session 4).
-    samples: int = Field(4, ge=1, le=4096)
-    denoise: bool = True
+    # The right IR render: 3 spp, not denoised (session 5). OIDN made the depth denser but less
+    # accurate; the raw pair with SGBM's pre-filter cap at 31 has as many part pixels within 2 mm of the
+    # truth as the denoised pair at 4 spp and cap 63 had, and half as many > 5 mm off (9 views of 3
+    # default-preset scenes, metal parts: 45% vs 45%, 6.6% vs 11.7%; valid 66% vs 74%, median error
+    # 1.25 vs 1.54 mm), without the OIDN passes of both IR images (0.5 CPU-s each per view).
+    samples: int = Field(3, ge=1, le=4096)
+    denoise: bool = False
     # The left IR camera is the RGB camera: take the left IR image from the RGB render (light groups,
     # at render.samples) instead of a render of its own at `samples`. One render fewer per view (13.2 ->
     # 10.5 CPU-s at the default preset); the left image is a little noisier (the projector shares the

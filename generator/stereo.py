@@ -1,5 +1,6 @@
-"""Stereo matching of the simulated IR pair: OpenCV StereoSGBM with its left-right consistency check
-(disp12MaxDiff) and speckle filter, disparity -> depth in the left (= RGB) camera, invalid = 0.
+"""Stereo matching of the simulated IR pair: OpenCV StereoSGBM with its uniqueness and speckle filters,
+disparity -> depth in the left (= RGB) camera, invalid = 0. (Its left-right check, disp12MaxDiff, is
+passed on, but on these images it changed nothing measurable in any mode: the filters do the work.)
 
 The pair is rectified by construction (same K and orientation, right camera at +baseline along x).
 Both images are padded on the left by min + num disparities, otherwise SGBM blanks the leftmost
@@ -88,13 +89,17 @@ def add_flying_pixels(depth: np.ndarray, prob: float, rng: np.random.Generator) 
 
 
 def depth_quality(depth: np.ndarray, depth_gt: np.ndarray, part_mask: np.ndarray) -> dict[str, float]:
-    """Valid fraction on part pixels and the error of valid part pixels against the ideal depth."""
+    """Valid fraction on part pixels, the error of valid part pixels against the ideal depth, and the
+    shares of part pixels whose depth is usable (within 2 mm) or misleading (more than 5 mm off)."""
     n = int(part_mask.sum())
     valid = part_mask & (depth > 0) & (depth_gt > 0)
     err = np.abs(depth[valid] - depth_gt[valid])
+    share = (lambda k: float(k / n)) if n else (lambda k: float("nan"))
     return {
         "part_pixels": n,
-        "valid_fraction": float(valid.sum() / n) if n else float("nan"),
+        "valid_fraction": share(valid.sum()),
         "median_abs_error_mm": float(np.median(err)) if err.size else float("nan"),
         "p90_abs_error_mm": float(np.quantile(err, 0.9)) if err.size else float("nan"),
+        "within_2mm_fraction": share((err <= 2.0).sum()),
+        "beyond_5mm_fraction": share((err > 5.0).sum()),
     }

@@ -63,6 +63,10 @@ def test_metal_parts_lose_depth_and_get_a_heavy_error_tail(qualities):
     print(f"diffuse {diffuse}\nmetal {metal}")
     assert metal["valid_fraction"] < diffuse["valid_fraction"] - 0.1
     assert metal["p90_abs_error_mm"] > 2.5 * diffuse["p90_abs_error_mm"]
+    # Usable depth is what the parts lose most: at 16 spp about 35% of the polished parts' pixels
+    # are within 2 mm against 88% of the diffuse ones, and a third are misleading (> 5 mm off).
+    assert metal["within_2mm_fraction"] < diffuse["within_2mm_fraction"] - 0.3
+    assert metal["beyond_5mm_fraction"] > 0.15 > 0.05 > diffuse["beyond_5mm_fraction"]
 
 
 def test_disparity_range_covers_the_depth_range():
