@@ -64,8 +64,13 @@ bench-deps: $(STAMPS)/ext
 	done
 	$(PY) -m pip install --quiet "open3d==0.20.0" "small-gicp==1.0.1"
 
+# bench_paper first writes the dataset that the depth benchmarks read.
+BENCH_DATA := out/bench_paper/bracket/data
 bench: bench-deps
-	@for b in bench/bench_*.py; do echo "== $$b"; $(PY) $$b || exit 1; done
+	@for b in bench_trainer bench_icp bench_fusion bench_generate bench_paper; do \
+	  echo "== bench/$$b.py"; $(PY) bench/$$b.py || exit 1; done
+	@for b in bench_depth_floor bench_stereo; do \
+	  echo "== bench/$$b.py --data $(BENCH_DATA)"; $(PY) bench/$$b.py --data $(BENCH_DATA) || exit 1; done
 
 clean:
 	rm -rf $(VENV) target out

@@ -1,18 +1,20 @@
 # bench/bench_paper.py: the paper-like experiment (issue 7) at the default generator preset
-# (640x512, fx = fy = 1083, 8 views, 12-20 parts, 8 spp, active stereo). Sized to run in about 70 min
-# on a 2-core CPU; the paper used 500 training scenes and a GPU, so raise demo.train_scenes and the
-# epochs when there is time, into a fresh --out (an interrupted run resumes; a run with another config is
-# refused rather than mixed).
+# (640x512, fx = fy = 1083, 8 views, 12-20 parts, 8 spp, active stereo). Runs in about 70 min on a
+# 2-core CPU (session 5: data 22.7 min, training 45.5, validation 0.9); the paper used 500 training
+# scenes and a GPU, so raise demo.train_scenes and the epochs when there is time, into a fresh --out
+# (an interrupted run resumes; a run with another config is refused rather than mixed).
 generate:
   part: bracket
+  stereo: {keep_ir: true}   # so bench/bench_stereo.py can re-match the test scenes with other settings
 train:
   progress: true
-  # 40 epochs: 6160 steps, ~30 min here; 16 epochs (session 2) gave ours 86.0%, 40 gave 91.2%.
+  # 40 epochs: 7360 steps on 28 scenes, ~40 min here; on session 2's 24 scenes 16 epochs gave ours
+  # 86.0%, 40 gave 91.2%.
   keypoints: {epochs: 40, batch_size: 16, lr: 3.0e-3, warmup_steps: 100}
   detector: {epochs: 40, batch_size: 8, lr: 3.0e-3, warmup_steps: 50}
   data: {det_width: 320, det_height: 256}
 validate:
   views_curve: [1, 2, 4, 8]
 demo:
-  train_scenes: 24
+  train_scenes: 28
   test_scenes: 4
