@@ -243,7 +243,9 @@ class StereoConfig(Section):
     # accurate; the raw pair with SGBM's pre-filter cap at 31 has as many part pixels within 2 mm of the
     # truth as the denoised pair at 4 spp and cap 63 had, and half as many > 5 mm off (9 views of 3
     # default-preset scenes, metal parts: 45% vs 45%, 6.6% vs 11.7%; valid 66% vs 74%, median error
-    # 1.25 vs 1.54 mm), without the OIDN passes of both IR images (0.5 CPU-s each per view).
+    # 1.25 vs 1.54 mm), without the OIDN passes of both IR images (0.5 CPU-s each per view). But the
+    # pipeline finds 1-3 fewer of the benchmark's 57 objects on it, with either network (README);
+    # denoise: true, samples: 4, sgbm.pre_filter_cap: 63 bring the session-4 sensor back.
     samples: int = Field(3, ge=1, le=4096)
     denoise: bool = False
     # The left IR camera is the RGB camera: take the left IR image from the RGB render (light groups,
