@@ -77,15 +77,21 @@ def write_copy(data: Path, out: Path, split: str, scenes: list[Path], cfg: Stere
         except OSError:
             shutil.copy2(src, dst)
 
-    shutil.copytree(data, tmp, copy_function=link, ignore=shutil.ignore_patterns("depth"))
+    others = {s for s in ("train_pbr", "test") if s != split}  # only the re-matched split is complete
+
+    chosen = {sd.name for sd in scenes}
+
+    def skip(folder: str, names: list[str]) -> set[str]:
+        here = Path(folder)
+        return {n for n in names if n == "depth" or (here == data and n in others)
+                or (here == data / split and n.isdigit() and n not in chosen)}
+
+    shutil.copytree(data, tmp, copy_function=link, ignore=skip)
     for sd in scenes:
         dst = tmp / split / sd.name / "depth"
         dst.mkdir(parents=True)
         for im, depth, _, _, scale in scene_depths(sd, cfg):
             bop_io.write_depth_png(dst / f"{im:06d}.png", depth, scale)
-    for sd in (tmp / s for s in ("train_pbr", "test") if s != split):
-        if sd.exists():
-            shutil.rmtree(sd)  # only the re-matched split is complete
     os.replace(tmp, out)
 
 
