@@ -28,7 +28,7 @@ from pydantic import ValidationError
 from generator import bop_io
 from generator.config import StereoConfig, _merge, format_validation_error, parse_set
 from generator.errors import BinsightError
-from generator.stereo import depth_quality, stereo_depth
+from generator.stereo import depth_quality, stereo_depth, view_seed
 from trainer.test_scenes import scene_dirs
 
 KEYS = ("valid_fraction", "median_abs_error_mm", "p90_abs_error_mm", "within_2mm_fraction", "beyond_5mm_fraction")
@@ -45,31 +45,35 @@ def variant_config(base: dict, overrides: str) -> StereoConfig:
         raise format_validation_error(e, f"--variant '{overrides}' (generate.stereo)") from None
 
 
-def scene_depths(scene: Path, cfg: StereoConfig):
-    """(im_id, depth, depth_gt, part mask) of every view, the depth from the kept IR pair."""
+def scene_views(scene: Path) -> list[dict]:
+    """Per view, what re-matching needs: the kept IR pair, depth_gt, the part mask, fx, seed, scale."""
     cams = bop_io.read_scene_camera(scene / "scene_camera.json")
     gt = bop_io.read_scene_gt(scene / "scene_gt.json")
-    meta = json.loads((scene / "scene_meta.json").read_text())
-    seed = meta["plan"]["noise"]["seed"]
+    noise_seed = json.loads((scene / "scene_meta.json").read_text())["plan"]["noise"]["seed"]
+    views = []
     for v, im in enumerate(sorted(cams)):
         paths = [scene / f"ir_{side}" / f"{im:06d}.png" for side in ("left", "right")]
         if not all(p.exists() for p in paths):
             raise BinsightError("no kept IR images (generate with stereo.keep_ir: true)", file=paths[0])
-        left, right = (bop_io.read_rgb(p) for p in paths)
-        # The generator's seed for view v's depth noise (generator/scene_outputs.py).
-        depth = stereo_depth(left, right, float(cams[im]["cam_K"][0, 0]), cfg, seed=seed + 1000 + v)
         g = bop_io.read_exr(bop_io.depth_gt_path(scene, im))
         mask = np.zeros(g.shape, bool)
         for k in range(len(gt[im])):
             mask |= bop_io.read_mask(bop_io.mask_path(scene, im, k, True)) > 0
-        yield im, depth, g, mask, cams[im]["depth_scale"]
+        views.append({"im": im, "ir": [bop_io.read_rgb(p) for p in paths], "depth_gt": g, "mask": mask,
+                      "fx": float(cams[im]["cam_K"][0, 0]), "seed": view_seed(noise_seed, v),
+                      "depth_scale": cams[im]["depth_scale"]})
+    return views
 
 
-def write_copy(data: Path, out: Path, split: str, scenes: list[Path], cfg: StereoConfig) -> None:
+def start_copy(data: Path, out: Path, split: str, scenes: list[Path]) -> Path:
+    """A staging copy of the dataset without depth/, the other split or unchosen scenes (files
+    hard-linked where possible); the caller fills depth/ and renames it into place."""
     if out.exists():
         raise BinsightError("already exists; give a new folder", file=out)
     tmp = out.with_name(out.name + ".partial")
     shutil.rmtree(tmp, ignore_errors=True)
+    others = {s for s in ("train_pbr", "test") if s != split}  # only the re-matched split is complete
+    chosen = {sd.name for sd in scenes}
 
     def link(src: str, dst: str) -> None:
         try:
@@ -77,22 +81,13 @@ def write_copy(data: Path, out: Path, split: str, scenes: list[Path], cfg: Stere
         except OSError:
             shutil.copy2(src, dst)
 
-    others = {s for s in ("train_pbr", "test") if s != split}  # only the re-matched split is complete
-
-    chosen = {sd.name for sd in scenes}
-
     def skip(folder: str, names: list[str]) -> set[str]:
         here = Path(folder)
         return {n for n in names if n == "depth" or (here == data and n in others)
                 or (here == data / split and n.isdigit() and n not in chosen)}
 
     shutil.copytree(data, tmp, copy_function=link, ignore=skip)
-    for sd in scenes:
-        dst = tmp / split / sd.name / "depth"
-        dst.mkdir(parents=True)
-        for im, depth, _, _, scale in scene_depths(sd, cfg):
-            bop_io.write_depth_png(dst / f"{im:06d}.png", depth, scale)
-    os.replace(tmp, out)
+    return tmp
 
 
 def main() -> int:
@@ -104,23 +99,38 @@ def main() -> int:
     ap.add_argument("--write", default=None)
     args = ap.parse_args()
     data = Path(args.data)
+    tmp = None
     try:
         base = json.loads((data / "dataset_info.json").read_text())["config"]["generate"]["stereo"]
         variants = args.variant or [""]
         cfgs = [variant_config(base, v) for v in variants]
         scenes = scene_dirs(data, args.split, args.scenes)
+        if args.write:
+            tmp = start_copy(data, Path(args.write), args.split, scenes)
+        qs: list[list[dict]] = [[] for _ in cfgs]
+        for sd in scenes:  # each scene read once, matched once per variant
+            views = scene_views(sd)
+            for i, cfg in enumerate(cfgs):
+                for view in views:
+                    depth = stereo_depth(*view["ir"], view["fx"], cfg, seed=view["seed"])
+                    qs[i].append(depth_quality(depth, view["depth_gt"], view["mask"]))
+                    if tmp is not None and i == len(cfgs) - 1:
+                        dst = tmp / args.split / sd.name / "depth" / f"{view['im']:06d}.png"
+                        dst.parent.mkdir(exist_ok=True)
+                        bop_io.write_depth_png(dst, depth, view["depth_scale"])
         print(f"{len(scenes)} scenes of {data / args.split}; shares of part pixels, errors of valid ones")
         print(f"{'variant':<44}{'valid':>7}{'median':>8}{'p90':>7}{'<=2mm':>7}{'>5mm':>7}")
-        for name, cfg in zip(variants, cfgs, strict=True):
-            qs = [depth_quality(d, g, m) for sd in scenes for _, d, g, m, _ in scene_depths(sd, cfg)]
-            r = {k: float(np.nanmean([q[k] for q in qs])) for k in KEYS}
+        for name, q in zip(variants, qs, strict=True):
+            r = {k: float(np.nanmean([x[k] for x in q])) for k in KEYS}
             print(f"{name or '(as generated)':<44}{100 * r['valid_fraction']:>6.1f}%{r['median_abs_error_mm']:>8.2f}"
                   f"{r['p90_abs_error_mm']:>7.2f}{100 * r['within_2mm_fraction']:>6.1f}%"
                   f"{100 * r['beyond_5mm_fraction']:>6.1f}%")
-        if args.write:
-            write_copy(data, Path(args.write), args.split, scenes, cfgs[-1])
+        if tmp is not None:
+            os.replace(tmp, args.write)
             print(f"wrote {args.write} (depth/ of: {variants[-1] or 'as generated'})")
     except BinsightError as e:
+        if tmp is not None:
+            shutil.rmtree(tmp, ignore_errors=True)
         print(f"error: {e}", file=sys.stderr)
         return 2
     return 0

@@ -13,7 +13,7 @@ import trimesh
 
 import rust_core
 from generator import atomic, bop_io
-from generator.stereo import depth_quality, stereo_depth, to_gray
+from generator.stereo import depth_quality, stereo_depth, to_gray, view_seed
 
 
 @dataclass
@@ -112,7 +112,7 @@ def write_scene(
         t0 = time.time()
         if stereo is not None and "ir_left" in view:
             ir_l, ir_r = bop_io.read_rgb(view["ir_left"]), bop_io.read_rgb(view["ir_right"])
-            depth_mm = stereo_depth(ir_l, ir_r, float(K[0, 0]), stereo, seed=plan["noise"]["seed"] + 1000 + v)
+            depth_mm = stereo_depth(ir_l, ir_r, float(K[0, 0]), stereo, seed=view_seed(plan["noise"]["seed"], v))
             if stereo.keep_ir:
                 for side, img in (("left", ir_l), ("right", ir_r)):
                     path = scene_dir / f"ir_{side}" / f"{v:06d}.png"

@@ -75,6 +75,11 @@ def stereo_depth(
     return depth
 
 
+def view_seed(scene_noise_seed: int, view: int) -> int:
+    """The seed of one view's depth noise: one stream per view, apart from the scene's RGB noise."""
+    return scene_noise_seed + 1000 + view
+
+
 def add_flying_pixels(depth: np.ndarray, prob: float, rng: np.random.Generator) -> np.ndarray:
     """At depth discontinuities real sensors return points between the two surfaces."""
     d = depth.copy()
