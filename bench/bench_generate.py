@@ -38,7 +38,8 @@ def main() -> int:
     out = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="bench_gen_"))
     t0, c0 = time.time(), time.process_time()
     rss0 = rss_mb()
-    reports = generate(cfg, out, "train_pbr")
+    scene_rss: list[float] = []  # the generating process after each scene: growth vs first-scene loading
+    reports = generate(cfg, out, "train_pbr", on_scene=lambda _r: scene_rss.append(rss_mb()))
     wall = time.time() - t0
     parent_cpu = time.process_time() - c0
     child = resource.getrusage(resource.RUSAGE_CHILDREN)
@@ -69,6 +70,14 @@ def main() -> int:
               f"max {max(worker_rss):.0f} MB, growth {growth:+.1f}%")
     print(f"parent RSS: start {rss0:.0f} MB, end {rss_mb():.0f} MB, "
           f"peak {resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024:.0f} MB")
+    if len(scene_rss) > 1:
+        # The first scene loads OpenCV's, trimesh's and rust_core's code and buffers once; growth
+        # per scene (a leak) shows from there on.
+        growth = (scene_rss[-1] - scene_rss[0]) / scene_rss[0] * 100
+        steps = ", ".join(f"{x:.0f}" for x in scene_rss)
+        print(f"parent RSS after each scene (MB): {steps}")
+        print(f"parent RSS after scene 1: {scene_rss[0]:.0f} MB, after scene {len(scene_rss)}: "
+              f"{scene_rss[-1]:.0f} MB, growth {growth:+.1f}%")
     print(json.dumps({"out": str(out)}))
     return 0
 

@@ -24,6 +24,8 @@ def setup_render(spec: dict, width: int, height: int) -> None:
     cy.samples = spec["samples"]
     cy.use_adaptive_sampling = False
     cy.max_bounces = spec["max_bounces"]
+    cy.diffuse_bounces = spec["diffuse_bounces"]
+    cy.caustics_reflective = cy.caustics_refractive = spec["caustics"]
     cy.use_denoising = spec["denoise"]
     if spec["denoise"]:
         cy.denoiser = "OPENIMAGEDENOISE"
@@ -43,6 +45,8 @@ def setup_render(spec: dict, width: int, height: int) -> None:
     scene.render.image_settings.file_format = "PNG"
     scene.render.image_settings.color_mode = "RGB"
     scene.render.image_settings.color_depth = "8"
+    # Raw renders are read once by the generator and deleted: compressing them only costs CPU.
+    scene.render.image_settings.compression = 0
     vl = scene.view_layers[0]
     vl.use_pass_z = True
     vl.use_pass_object_index = True
@@ -125,6 +129,7 @@ def setup_shared_ir_left(projector: bpy.types.Object, ambient: float, world_stre
     out.format.file_format = "PNG"
     out.format.color_mode = "RGB"
     out.format.color_depth = "8"
+    out.format.compression = 0
     out.file_slots.clear()
     out.file_slots.new("ir_left_")
     nt.links.new(ir, out.inputs["ir_left_"])

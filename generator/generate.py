@@ -14,6 +14,7 @@ import shutil
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from importlib.metadata import PackageNotFoundError, version
@@ -213,7 +214,14 @@ def package_versions() -> dict[str, str]:
     return out
 
 
-def generate(cfg: Config, out: str | Path, split: str, preview: bool = False) -> list[SceneReport]:
+def generate(
+    cfg: Config,
+    out: str | Path,
+    split: str,
+    preview: bool = False,
+    on_scene: Callable[[SceneReport], None] | None = None,
+) -> list[SceneReport]:
+    """Builds the split's scenes; `on_scene` is called with each scene's report, in scene order."""
     out = Path(out)
     if split not in SPLITS:
         raise BinsightError(f"unknown split '{split}' (allowed: {', '.join(SPLITS)})", field="--split")
@@ -242,6 +250,8 @@ def generate(cfg: Config, out: str | Path, split: str, preview: bool = False) ->
             rep = f.result()
             reports.append(rep)
             bar.update(1)
+            if on_scene is not None:
+                on_scene(rep)
             if rep.status == "failed":
                 tqdm.write(
                     f"scene {rep.scene_id}: physics failed after {rep.attempts} attempts "
