@@ -17,6 +17,7 @@ from pathlib import Path
 
 from generator.config import load_config
 from generator.generate import generate
+from generator.heap import fix_mmap_threshold
 
 
 def rss_mb() -> float:
@@ -36,6 +37,7 @@ def main() -> int:
     cfg = load_config(args.config, [*args.sets, f"generate.scenes={args.scenes}"])
     g = cfg.generate
     out = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="bench_gen_"))
+    fix_mmap_threshold()  # as `binsight generate` does (generator/heap.py)
     t0, c0 = time.time(), time.process_time()
     rss0 = rss_mb()
     scene_rss: list[float] = []  # the generating process after each scene: growth vs first-scene loading
@@ -72,7 +74,7 @@ def main() -> int:
           f"peak {resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024:.0f} MB")
     if len(scene_rss) > 1:
         # The first scene loads OpenCV's, trimesh's and rust_core's code and buffers once; growth
-        # per scene (a leak) shows from there on.
+        # per scene (a leak, or a fragmenting heap) shows from there on.
         growth = (scene_rss[-1] - scene_rss[0]) / scene_rss[0] * 100
         steps = ", ".join(f"{x:.0f}" for x in scene_rss)
         print(f"parent RSS after each scene (MB): {steps}")

@@ -52,12 +52,14 @@ def cmd_check(args: argparse.Namespace) -> int:
 def cmd_generate(args: argparse.Namespace) -> int:
     from generator.config import load_config
     from generator.generate import generate
+    from generator.heap import fix_mmap_threshold
 
     sets = list(args.sets)
     for key, value in (("scenes", args.scenes), ("seed", args.seed), ("workers", args.workers)):
         if value is not None:
             sets.append(f"generate.{key}={value}")
     cfg = load_config(args.config, sets)
+    fix_mmap_threshold()  # memory stays flat over long runs (generator/heap.py)
     reports = generate(cfg, args.out, args.split, preview=args.preview)
     return 0 if all(r.status != "failed" for r in reports) else 1
 
