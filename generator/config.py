@@ -177,10 +177,12 @@ class RenderConfig(Section):
     # The bin, ground and rough parts are diffuse: a second diffuse bounce changed the RGB by 1.6 of
     # 255 levels on average and cost 0.2 CPU-s per view. Glossy paths (the metal) keep max_bounces.
     diffuse_bounces: int = Field(1, ge=0, le=32)
-    # Reflective caustics (light reflected by the metal onto the bin) are off, as is usual in
-    # production: they cost 0.45 CPU-s per view (RGB + IR, default preset), darken nothing on the parts
-    # themselves (camera -> metal -> bin paths stay), and without them the stereo pair lost fewer
-    # dots to reflections: valid part depth 71.6% vs 69.5%, within 2 mm 48.2% vs 45.9% (3 views).
+    # Reflective caustics (light the metal reflects onto the bin and onto other parts) are off, as
+    # is usual in production: they cost 0.45 CPU-s per view (RGB + IR, default preset); without them
+    # the RGB is 2% darker (mean absolute change, noise included: 4 of 255 levels on parts, 3 on
+    # the rest; reflections of the lit bin in the metal stay) and the IR pair carries no pattern
+    # dots reflected off the metal: valid part depth 71.6% vs 69.5%, within 2 mm 48.2% vs 45.9%
+    # (3 views of one scene).
     caustics: bool = False
     threads: int = Field(2, ge=1, le=256)
 
