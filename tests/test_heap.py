@@ -7,8 +7,6 @@ import platform
 import subprocess
 import sys
 
-import pytest
-
 PROBE = """
 import sys
 import numpy as np
@@ -34,7 +32,12 @@ def _where(mode: str) -> str:
     return r.stdout.strip()
 
 
-@pytest.mark.skipif(platform.libc_ver()[0] != "glibc", reason="a glibc allocator setting")
 def test_fixed_threshold_keeps_images_out_of_the_heap_after_a_larger_one_was_freed():
+    if platform.libc_ver()[0] != "glibc":
+        # Elsewhere the setting does not exist: the call must say so rather than pretend.
+        probe = "from generator.heap import fix_mmap_threshold as f; print(f())"
+        r = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, check=True)
+        assert r.stdout.strip() == "False"
+        return
     assert _where("default") == "heap"  # the fragmentation the setting prevents
     assert _where("fixed") == "own mapping"
