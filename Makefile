@@ -30,9 +30,12 @@ $(STAMPS)/debian:
 $(VENV)/bin/python:
 	$(PYTHON) -m venv $(VENV)
 
+# The lock is complete (every package pinned, dependencies included), so pip installs exactly it
+# (--no-deps): that keeps out triton, torch's GPU kernel compiler (1 GB), which nothing here uses on CPU.
+# No wheel cache: CI's disk once ran out with ~3.5 GB of cached wheels beside the 6 GB they unpack to.
 $(STAMPS)/deps: requirements.lock $(STAMPS)/debian | $(VENV)/bin/python
-	$(PY) -m pip install --quiet --upgrade pip==25.3
-	$(PY) -m pip install --quiet -r requirements.lock
+	$(PY) -m pip install --quiet --no-cache-dir --upgrade pip==25.3
+	$(PY) -m pip install --quiet --no-cache-dir --no-deps -r requirements.lock
 	@mkdir -p $(STAMPS) && touch $@
 
 # The Rust extension in release mode, and the Python packages in editable mode.
@@ -62,7 +65,7 @@ bench-deps: $(STAMPS)/ext
 	  dpkg-query -W -f='$${Status}' $$p 2>/dev/null | grep -q "install ok installed" || \
 	  (apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq $$p); \
 	done
-	$(PY) -m pip install --quiet "open3d==0.20.0" "small-gicp==1.0.1"
+	$(PY) -m pip install --quiet --no-cache-dir "open3d==0.20.0" "small-gicp==1.0.1"
 
 # bench_paper first writes the dataset that the depth benchmarks read.
 BENCH_DATA := out/bench_paper/bracket/data
