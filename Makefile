@@ -39,8 +39,10 @@ $(STAMPS)/deps: requirements.lock $(STAMPS)/debian | $(VENV)/bin/python
 	@mkdir -p $(STAMPS) && touch $@
 
 # The Rust extension in release mode, and the Python packages in editable mode.
+# PIP_NO_DEPS: maturin pip-installs the project's dependencies, which would resolve torch's again
+# and bring triton back; the lock has installed them all already.
 $(STAMPS)/ext: $(STAMPS)/deps $(RUST_SRC) pyproject.toml
-	VIRTUAL_ENV=$(abspath $(VENV)) $(VENV)/bin/maturin develop --release --quiet
+	PIP_NO_DEPS=1 PIP_NO_CACHE_DIR=1 VIRTUAL_ENV=$(abspath $(VENV)) $(VENV)/bin/maturin develop --release --quiet
 	@touch $@
 
 lint: $(STAMPS)/ext
