@@ -154,7 +154,10 @@ def estimate_poses(
     ransac_pose's and ModelIndex.icp's (icp defaults here: max_corr_dist=10.0, max_points=1000,
     coarse_points=250),
     assoc_radius=10.0, cloud_keep_fraction=0.7, cloud_max_uncertainty=inf, icp_hypotheses=0 (all),
-    max_uncertainty_views=8, w_kp=1.0, w_rmse=1.0, w_outlier=2.0. One dict per object with a pose:
+    max_uncertainty_views=8, w_kp=1.0, w_rmse=1.0, w_outlier=2.0, groups=None: instead of associating,
+    a list of {"detections": [indices, at most one per view], "R", "t" (optional: a start pose for ICP
+    beside the RANSAC hypotheses)}, each fused as one object (detections in no group are unused; a pose
+    from the start has chosen == len(hypotheses)). One dict per object with a pose:
     {"R", "t", "confidence", "uncertainty", "rmse", "inlier_fraction", "detections", "centre",
     "icp" (dict | None), "chosen", "hypotheses", "cloud_points", "cloud_filtered"}."""
 

@@ -265,6 +265,29 @@ def test_estimate_poses_accepts_flat_candidates_and_rejects_bad_input(model):
     assert rust_core.estimate_poses(cams, [], kps, index) == []
 
 
+def test_estimate_poses_given_groups_skip_association_and_are_checked(model):
+    p, n, kps = model
+    Rg, tg = gt_pose(0.8, [0, 0, 20])
+    cams = cameras(4, tg)
+    dets = detections(cams, p, n, kps, [(Rg, tg)], seed=4)
+    index = rust_core.ModelIndex(p, n)
+    # A radius below the single-view centre noise splits the object; a given group keeps it whole.
+    assert all(len(o["detections"]) == 1 for o in rust_core.estimate_poses(cams, dets, kps, index, assoc_radius=1e-3))
+    out = rust_core.estimate_poses(cams, dets, kps, index, assoc_radius=1e-3, groups=[{"detections": [0, 1, 2, 3]}])
+    assert len(out) == 1 and out[0]["detections"] == [0, 1, 2, 3]
+    assert add_error(out[0]["R"], out[0]["t"], Rg, tg, p) < 0.1
+    start = {"detections": [0, 1, 2, 3], "R": Rg, "t": tg + 2.0}
+    assert len(rust_core.estimate_poses(cams, dets, kps, index, groups=[start])) == 1
+    for bad, msg in [
+        ([{"detections": [0, 9]}], r"groups\[0\].*out of range"),
+        ([{"detections": []}], r"groups\[0\].*empty"),
+        ([{"detections": [0], "R": Rg}], r"groups\[0\].*both 'R' and 't'"),
+        ([[0, 1]], r"groups\[0\].*expected a dict"),
+    ]:
+        with pytest.raises(ValueError, match=msg):
+            rust_core.estimate_poses(cams, dets, kps, index, groups=bad)
+
+
 # --- confidence ----------------------------------------------------------------------------------
 @pytest.mark.parametrize("dtype", DTYPES)
 def test_confidence_and_fit(dtype):

@@ -8,7 +8,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -25,6 +25,8 @@ class Estimate:
     rmse: float
     inlier_fraction: float
     views: list[int]  # the views whose detections produced it
+    # Those detections: indices into the detection list of the call that produced it.
+    detections: list[int] = field(default_factory=list)
 
 
 def fusion_params(f: FusionConfig) -> dict:
@@ -54,6 +56,7 @@ def multi_view(cameras: list[dict], detections: list[dict], keypoints: np.ndarra
             R=np.asarray(o["R"]), t=np.asarray(o["t"]), confidence=float(o["confidence"]),
             uncertainty=float(o["uncertainty"]), rmse=float(o["rmse"]), inlier_fraction=float(o["inlier_fraction"]),
             views=sorted({int(detections[i]["view"]) for i in o["detections"]}),
+            detections=[int(i) for i in o["detections"]],
         )
         for o in out
     ]

@@ -23,6 +23,7 @@ from generator.errors import BinsightError
 from trainer.evaluation import Tally, score_scene
 from trainer.fusion_methods import Estimate, fusion_params, multi_view, pose_fusion, single_view
 from trainer.oracle import oracle_detections
+from trainer.recrop import Surface, recrop_boxes, refine, suppress_duplicates
 from trainer.test_scenes import load_scene, scene_dirs
 from trainer.twins import near_symmetry_twins
 
@@ -133,6 +134,7 @@ def validate(cfg: Config, data: str | Path, run: str | Path | None, out: str | P
     dirs = scene_dirs(data, split, vc.max_scenes)
     out.mkdir(parents=True, exist_ok=True)
     params = fusion_params(vc.fusion)
+    surface = Surface.of(obj.mesh, vc.recrop.surface_points)
     twins = near_symmetry_twins(obj.mesh, obj.diameter, vc.fusion.twin_max_fraction)
     if len(twins):
         params["twins"] = twins
@@ -166,11 +168,10 @@ def validate(cfg: Config, data: str | Path, run: str | Path | None, out: str | P
                 dets += network_detections(pred, v, vc.fusion.max_pixels_per_detection, rng)
             secs["inference"] = time.time() - t0
             t0 = time.time()
-            est["ours"] = multi_view(cams, dets, obj.keypoints, obj.index, obj.symmetries, params)
+            est["ours"] = _ours(predictor, scene, V, dets, obj, surface, params, vc)
             secs["ours"] = time.time() - t0
             for n in _views_curve(vc.views_curve, V):
-                sub = [d for d in dets if d["view"] < n]
-                e = multi_view(cams[:n], sub, obj.keypoints, obj.index, obj.symmetries, params)
+                e = est["ours"] if n == V else _ours(predictor, scene, n, dets, obj, surface, params, vc)
                 seen = (scene.visib[:n] >= vc.min_visib_fract).sum(axis=0)
                 ev_n = ((scene.obj_ids == obj_id) & (seen * 2 > n))[gt_sel]
                 score_scene(curve.setdefault(n, Tally()), _confident(e, vc.min_confidence), R_gt, t_gt, ev_n,
@@ -235,6 +236,30 @@ def validate(cfg: Config, data: str | Path, run: str | Path | None, out: str | P
     log(format_table(summary))
     log(f"report: {out / 'index.html'}")
     return summary
+
+
+def _ours(predictor, scene, n: int, dets: list[dict], obj: ObjectModel, surface: Surface, params: dict,
+          vc) -> list[Estimate]:
+    """Ours on the scene's first n views: keypoint-level fusion, then (if enabled) the re-crop pass."""
+    cams = scene.cameras()[:n]
+    sub = [d for d in dets if d["view"] < n]
+    est = multi_view(cams, sub, obj.keypoints, obj.index, obj.symmetries, params)
+    rc = vc.recrop
+    if not rc.enabled or not est:
+        return est
+    boxes = recrop_boxes(est, scene.views[:n], scene.depth_mm, surface, rc, obj.diameter)
+    rng = np.random.default_rng([vc.fusion.seed, scene.scene_id, n])
+    recrops: dict[int, list[dict]] = {}
+    for v, owned in sorted(boxes.items()):
+        view = scene.views[v]
+        pred = predictor.predict(scene.rgb(v), scene.depth_mm(v), view.K, view.R_w2c, view.t_w2c,
+                                 boxes=np.array([b for _, b in owned]))
+        # network_detections drops crops that cast no votes, so the estimate travels with each crop.
+        for (i, _), d in zip(owned, pred["detections"], strict=True):
+            for nd in network_detections({"detections": [d]}, v, vc.fusion.max_pixels_per_detection, rng):
+                recrops.setdefault(i, []).append(nd)
+    est = refine(cams, sub, est, recrops, obj.keypoints, obj.index, obj.symmetries, params)
+    return suppress_duplicates(est, rc.duplicate_radius_fraction * obj.diameter)
 
 
 def _confident(est: list[Estimate], min_conf: float) -> list[Estimate]:

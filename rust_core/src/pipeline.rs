@@ -3,8 +3,8 @@
 use crate::camera::Camera;
 use crate::error::{CoreError, Result};
 use crate::fusion::{
-    associate_centres, check_detections, detection_centres, Detection, Field, ViewMode, VoteAcc,
-    WorldCandidate,
+    associate_centres, check_detections, detection_centres, Detection, Field, Group, ViewMode,
+    VoteAcc, WorldCandidate,
 };
 use crate::geom::{check_finite, Pose};
 use crate::icp::{icp, icp_stats, IcpParams, IcpResult, ModelIndex};
@@ -352,6 +352,77 @@ pub fn estimate_poses(
     syms: &[Pose],
     p: &PipelineParams,
 ) -> Result<Vec<ObjectEstimate>> {
+    estimate_poses_grouped(cams, dets, None, model_kps, model, syms, p)
+}
+
+/// Detections the caller has already grouped as one object, e.g. crops made around an earlier
+/// estimate's projection in every view: their single-view centres may lie further apart than any
+/// association radius, yet they are one object.
+#[derive(Debug, Clone, PartialEq)]
+pub struct GivenGroup {
+    /// Indices into the detections, at most one per view.
+    pub detections: Vec<usize>,
+    /// A pose (model → world) that ICP also starts from beside the RANSAC hypotheses, e.g. that
+    /// earlier estimate; the confidence on this group's views chooses among all.
+    pub start: Option<Pose>,
+}
+
+fn given_groups(
+    cams: &[Camera],
+    dets: &[Detection],
+    groups: &[GivenGroup],
+    radius: f64,
+) -> Result<Vec<Group>> {
+    let centres = detection_centres(cams, dets, radius);
+    groups
+        .iter()
+        .map(|g| &g.detections)
+        .enumerate()
+        .map(|(gi, g)| {
+            if g.is_empty() {
+                return Err(CoreError::input(format!("groups[{gi}]"), "is empty"));
+            }
+            let mut views = Vec::with_capacity(g.len());
+            let (mut sum, mut w) = (Vector3::zeros(), 0.0);
+            for &d in g {
+                if d >= dets.len() {
+                    return Err(CoreError::input(
+                        format!("groups[{gi}]"),
+                        format!("detection {d} out of range ({} detections)", dets.len()),
+                    ));
+                }
+                if views.contains(&dets[d].view) {
+                    return Err(CoreError::input(
+                        format!("groups[{gi}]"),
+                        format!("two detections of view {}", dets[d].view),
+                    ));
+                }
+                views.push(dets[d].view);
+                if let (Some(c), n) = centres[d] {
+                    sum += c * n as f64;
+                    w += n as f64;
+                }
+            }
+            Ok(Group {
+                detections: g.clone(),
+                centre: (w > 0.0).then(|| sum / w),
+            })
+        })
+        .collect()
+}
+
+/// [`estimate_poses`], with the association replaced by `groups` when given (see
+/// [`GivenGroup`]; detections in no group are not used). An estimate whose pose came from a
+/// group's start has `chosen == hypotheses.len()`.
+pub fn estimate_poses_grouped(
+    cams: &[Camera],
+    dets: &[Detection],
+    groups: Option<&[GivenGroup]>,
+    model_kps: &[Vector3<f64>],
+    model: &ModelIndex,
+    syms: &[Pose],
+    p: &PipelineParams,
+) -> Result<Vec<ObjectEstimate>> {
     if cams.is_empty() {
         return Err(CoreError::input("cameras", "no cameras"));
     }
@@ -376,11 +447,22 @@ pub fn estimate_poses(
             "must be a finite number > 0",
         ));
     }
-    let centres = detection_centres(cams, dets, p.assoc_radius);
-    let groups = associate_centres(dets, centres, p.assoc_radius)?;
+    let (groups, given_starts): (Vec<Group>, Vec<Option<Pose>>) = match groups {
+        Some(g) => (
+            given_groups(cams, dets, g, p.assoc_radius)?,
+            g.iter().map(|x| x.start).collect(),
+        ),
+        None => {
+            let centres = detection_centres(cams, dets, p.assoc_radius);
+            let a = associate_centres(dets, centres, p.assoc_radius)?;
+            let n = a.len();
+            (a, vec![None; n])
+        }
+    };
     let results: Vec<Result<Option<ObjectEstimate>>> = groups
         .par_iter()
-        .map(|g| {
+        .zip(given_starts.par_iter())
+        .map(|(g, given_start)| {
             let field = Field::new(cams, dets, &g.detections, p.views, p.eps)?;
             let votes = ObjectVotes::new(cams, dets, &g.detections, model_kps.len());
             let owns: Vec<usize> = g
@@ -397,7 +479,7 @@ pub fn estimate_poses(
                 .map(|w| (&votes.p[w[0]..w[1]], &u[w[0]..w[1]]))
                 .collect();
             let hyps = ransac_buckets(&field, &buckets, model_kps, syms, &p.ransac)?;
-            if hyps.is_empty() {
+            if hyps.is_empty() && given_start.is_none() {
                 return Ok(None);
             }
             let cloud = votes.cloud(&u_norm);
@@ -408,10 +490,17 @@ pub fn estimate_poses(
                 p.icp_hypotheses.min(hyps.len())
             };
             let mut best: Option<ObjectEstimate> = None;
-            let starts = hyps.iter().take(n_icp).enumerate().flat_map(|(hi, h)| {
-                std::iter::once((hi, h.pose))
-                    .chain(p.twins.iter().map(move |tw| (hi, h.pose.compose(tw))))
-            });
+            let given = given_start.map(|s| (hyps.len(), s));
+            let starts = hyps
+                .iter()
+                .take(n_icp)
+                .map(|h| h.pose)
+                .enumerate()
+                .chain(given)
+                .flat_map(|(hi, pose)| {
+                    std::iter::once((hi, pose))
+                        .chain(p.twins.iter().map(move |tw| (hi, pose.compose(tw))))
+                });
             for (hi, start) in starts {
                 // Candidates for this start: the ICP pose, and the start itself when ICP did not
                 // succeed (a failed ICP may have wandered off a good start).
@@ -608,6 +697,112 @@ mod tests {
             );
             assert!(o.cloud_filtered < o.cloud_points);
         }
+    }
+
+    #[test]
+    fn given_groups_fuse_detections_the_association_would_split() {
+        let mut rng = Rng::new(6);
+        let m = synth::model(&mut rng);
+        let gt = synth::pose(0.7, Vector3::new(10.0, -5.0, 20.0));
+        let cams = synth::cameras(6, gt.t);
+        let dets = synth::detections(&mut rng, &cams, &m, &[gt], &synth::SceneSpec::default());
+        let model = ModelIndex::new(m.points.clone(), m.normals.clone()).unwrap();
+        // A radius far below the single-view centre noise: association leaves every view alone.
+        let p = PipelineParams {
+            assoc_radius: 1e-3,
+            ..PipelineParams::default()
+        };
+        let split = estimate_poses(&cams, &dets, &m.keypoints, &model, &[], &p).unwrap();
+        assert!(
+            split.iter().all(|o| o.detections.len() == 1),
+            "{}",
+            split.len()
+        );
+        let all: Vec<usize> = (0..dets.len()).collect();
+        let given = GivenGroup {
+            detections: all.clone(),
+            start: None,
+        };
+        let est = estimate_poses_grouped(
+            &cams,
+            &dets,
+            Some(std::slice::from_ref(&given)),
+            &m.keypoints,
+            &model,
+            &[],
+            &p,
+        )
+        .unwrap();
+        assert_eq!(est.len(), 1);
+        assert_eq!(est[0].detections, all);
+        assert!(add(&est[0].pose, &gt, &m.points).unwrap() < 0.05);
+        let centre = gt.apply(m.keypoints.last().unwrap());
+        assert!(est[0].centre.is_some_and(|c| (c - centre).norm() < 5.0));
+    }
+
+    #[test]
+    fn a_given_start_gives_a_pose_where_ransac_has_none() {
+        let mut rng = Rng::new(8);
+        let m = synth::model(&mut rng);
+        let gt = synth::pose(1.1, Vector3::new(-20.0, 15.0, 20.0));
+        let cams = synth::cameras(4, gt.t);
+        let mut dets = synth::detections(&mut rng, &cams, &m, &[gt], &synth::SceneSpec::default());
+        // Votes for one keypoint only: no rigid sample, so RANSAC has no hypothesis.
+        for d in &mut dets {
+            d.candidates.retain(|c| c.kp == 0);
+        }
+        let model = ModelIndex::new(m.points.clone(), m.normals.clone()).unwrap();
+        let p = PipelineParams::default();
+        let detections: Vec<usize> = (0..dets.len()).collect();
+        let run = |start: Option<Pose>| {
+            let g = [GivenGroup {
+                detections: detections.clone(),
+                start,
+            }];
+            estimate_poses_grouped(&cams, &dets, Some(&g), &m.keypoints, &model, &[], &p).unwrap()
+        };
+        assert!(run(None).is_empty());
+        let start = Pose::new(gt.r, gt.t + Vector3::new(1.5, -1.0, 0.5));
+        let est = run(Some(start));
+        assert_eq!(est.len(), 1);
+        assert!(est[0].hypotheses.is_empty());
+        assert_eq!(est[0].chosen, est[0].hypotheses.len());
+        let (e_start, e) = (
+            add(&start, &gt, &m.points).unwrap(),
+            add(&est[0].pose, &gt, &m.points).unwrap(),
+        );
+        assert!(
+            e < 0.5 * e_start,
+            "ADD {e} mm from a start {e_start} mm off"
+        );
+    }
+
+    #[test]
+    fn given_groups_are_checked() {
+        let mut rng = Rng::new(7);
+        let m = synth::model(&mut rng);
+        let gt = synth::pose(0.0, Vector3::zeros());
+        let cams = synth::cameras(2, gt.t);
+        let dets = synth::detections(&mut rng, &cams, &m, &[gt, gt], &synth::SceneSpec::default());
+        let model = ModelIndex::new(m.points.clone(), m.normals.clone()).unwrap();
+        let p = PipelineParams::default();
+        let run = |g: Vec<Vec<usize>>| {
+            let g: Vec<GivenGroup> = g
+                .into_iter()
+                .map(|detections| GivenGroup {
+                    detections,
+                    start: None,
+                })
+                .collect();
+            estimate_poses_grouped(&cams, &dets, Some(&g), &m.keypoints, &model, &[], &p)
+                .unwrap_err()
+                .to_string()
+        };
+        // Detections 0 and 1 are the two objects in view 0.
+        assert!(run(vec![vec![0, 1]]).contains("groups[0]"));
+        assert!(run(vec![vec![0, 1]]).contains("two detections of view 0"));
+        assert!(run(vec![vec![2], vec![99]]).contains("groups[1]"));
+        assert!(run(vec![vec![]]).contains("is empty"));
     }
 
     #[test]

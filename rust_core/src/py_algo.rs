@@ -828,6 +828,39 @@ fn ransac_pose<'py>(
     Ok(out)
 }
 
+/// `groups`: a list of dicts {"detections": [indices], "R": (3, 3) | None, "t": (3,) | None}.
+fn given_groups(g: &Bound<'_, PyAny>) -> PyResult<Vec<pipeline::GivenGroup>> {
+    let list = g
+        .cast::<PyList>()
+        .map_err(|_| err("groups: expected a list of dicts"))?;
+    list.iter()
+        .enumerate()
+        .map(|(i, item)| {
+            let name = format!("groups[{i}]");
+            let d = item
+                .cast::<PyDict>()
+                .map_err(|_| err(format!("{name}: expected a dict")))?;
+            let detections: Vec<usize> = d
+                .get_item("detections")?
+                .ok_or_else(|| err(format!("{name}: missing 'detections'")))?
+                .extract()
+                .map_err(|_| {
+                    err(format!(
+                        "{name}.detections: expected a list of integers >= 0"
+                    ))
+                })?;
+            let r = d.get_item("R")?.filter(|v| !v.is_none());
+            let t = d.get_item("t")?.filter(|v| !v.is_none());
+            let start = match (r, t) {
+                (Some(r), Some(t)) => Some(pose_of(&r, &t, &name)?),
+                (None, None) => None,
+                _ => return Err(err(format!("{name}: give both 'R' and 't' or neither"))),
+            };
+            Ok(pipeline::GivenGroup { detections, start })
+        })
+        .collect()
+}
+
 /// The whole method for one object type in one scene; one dict per object with a pose.
 #[pyfunction]
 #[pyo3(signature = (cameras, detections, model_keypoints, model, symmetries=None, **kwargs))]
@@ -860,11 +893,17 @@ fn estimate_poses<'py>(
         weights: weights(&mut kw)?,
         twins: self::symmetries(kw.get("twins")?.as_ref(), step)?,
     };
+    let groups = match kw.get("groups")? {
+        Some(g) => Some(given_groups(&g)?),
+        None => None,
+    };
     kw.finish()?;
     let syms = self::symmetries(symmetries, step)?;
     let m = &model.get().inner;
     let est = py
-        .detach(|| pipeline::estimate_poses(&cams, &dets, &kps, m, &syms, &p))
+        .detach(|| {
+            pipeline::estimate_poses_grouped(&cams, &dets, groups.as_deref(), &kps, m, &syms, &p)
+        })
         .map_err(to_py)?;
     let out = PyList::empty(py);
     for o in &est {
