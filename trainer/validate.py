@@ -1,7 +1,9 @@
 """`binsight validate`: the whole pipeline on BOP test scenes, with the paper's baselines side by side.
 
 detector -> crops -> keypoint network (onnxruntime) -> rust_core association and fusion -> RANSAC ->
-filtered ICP -> confidence. Single-view, pose-level fusion and the oracle run on the same scenes.
+filtered ICP -> confidence; then ours' second pass (trainer/recrop.py): crops around each estimate in
+the views its group missed, fused again. Single-view, pose-level fusion and the oracle run on the same
+scenes and detections (the oracle on its own ground-truth detections).
 Writes REPORT/results_ours.csv (BOP), REPORT/summary.json and REPORT/index.html with its figures.
 """
 
