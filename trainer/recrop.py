@@ -95,14 +95,14 @@ def refine(cams: list[dict], dets: list[dict], estimates: list[Estimate], recrop
     todo = [i for i, e in enumerate(estimates) if recrops.get(i) and e.detections]
     if not todo:
         return list(estimates)
-    all_dets = list(dets)
+    # Only the groups' own detections travel to rust_core (each belongs to one first-pass group).
+    members: list[dict] = []
     groups = []
     for i in todo:
-        start = len(all_dets)
-        all_dets += recrops[i]
-        e = estimates[i]
-        groups.append({"detections": list(e.detections) + list(range(start, len(all_dets))), "R": e.R, "t": e.t})
-    fused = multi_view(cams, all_dets, keypoints, model, symmetries, {**params, "groups": groups})
+        e, start = estimates[i], len(members)
+        members += [dets[j] for j in e.detections] + recrops[i]
+        groups.append({"detections": list(range(start, len(members))), "R": e.R, "t": e.t})
+    fused = multi_view(cams, members, keypoints, model, symmetries, {**params, "groups": groups})
     by_group = {tuple(e.detections): e for e in fused}
     out = list(estimates)
     for i, g in zip(todo, groups, strict=True):
