@@ -65,7 +65,7 @@ def visible_box(
         return frac, None
     x0, x1 = np.percentile(uv[visible, 0], [1, 99])
     y0, y1 = np.percentile(uv[visible, 1], [1, 99])
-    # Pixel centres at integers: a box over columns x..x+w-1 has x = x0 - 0.5 rounded into the pixel.
+    # Pixel centres are at integers, so a pixel spans +-0.5 around its centre (BOP box convention).
     return frac, np.array([x0 - 0.5, y0 - 0.5, x1 - x0 + 1.0, y1 - y0 + 1.0])
 
 

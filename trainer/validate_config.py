@@ -49,7 +49,8 @@ class RecropConfig(Section):
     """Ours' second pass (trainer/recrop.py): crops around each estimate's visible projection in the
     views its group has no detection in, fused again with the group; then duplicates are dropped.
     Chosen on 6 held-out test scenes (seed 1000, bench preset, session-6 network; 84 objects): first
-    pass 90.5% correct, AP 0.73; with this pass 96.4%, AP 0.90 (duplicates kept: AP 0.57)."""
+    pass 90.5% correct, AP 0.73; with this pass 95.2%, AP 0.89 (a prototype without duplicate
+    suppression: AP 0.57)."""
 
     enabled: bool = True
     # Of the front-facing surface samples, the share that must be in the image and not behind the
