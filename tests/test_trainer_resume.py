@@ -64,3 +64,40 @@ def test_resume_refuses_a_different_config_naming_the_key(data, tmp_path):
             resume=True,
             log=quiet,
         )
+
+
+def test_init_starts_a_new_run_from_another_runs_weights(data, tmp_path):
+    first = train(data, tmp_path / "first", tiny_config("train.detector.epochs=1"), log=quiet)
+    # Fine-tune only the keypoint net: the detector stage is skipped and keeps the first run's weights.
+    tuned = train(
+        data, tmp_path / "tuned", tiny_config("train.detector.epochs=0"), init=tmp_path / "first", log=quiet
+    )
+    assert tuned["init"]["run"] == str((tmp_path / "first").resolve())
+    assert tuned["init"]["global_step"] == first["global_step"]
+    a, b = _weights(tmp_path / "first"), _weights(tmp_path / "tuned")
+    for name, t in a["detector"].items():
+        assert torch.equal(t, b["detector"][name]), f"detector.{name} changed though its stage had 0 epochs"
+    assert any(not torch.equal(t, b["keypoints"][n]) for n, t in a["keypoints"].items())
+    # A fresh run from the same seed differs from the fine-tuned one: the init weights were used.
+    fresh = train(data, tmp_path / "fresh", tiny_config("train.detector.epochs=0"), log=quiet)
+    c = _weights(tmp_path / "fresh")
+    assert fresh["global_step"] == tuned["global_step"]
+    assert any(not torch.equal(t, c["keypoints"][n]) for n, t in b["keypoints"].items())
+    assert (tmp_path / "tuned" / "keypoints.onnx").is_file()
+
+
+def test_init_refuses_another_network_and_resume(data, tmp_path):
+    train(data, tmp_path / "first", tiny_config("train.detector.epochs=0"), log=quiet)
+    with pytest.raises(BinsightError, match=r"train\.net\.width"):
+        train(
+            data,
+            tmp_path / "wide",
+            tiny_config("train.detector.epochs=0", "train.net.width=0.25"),
+            init=tmp_path / "first",
+            log=quiet,
+        )
+    assert not (tmp_path / "wide" / "checkpoint.pt").exists()
+    with pytest.raises(BinsightError, match="--init"):
+        train(data, tmp_path / "first", None, resume=True, init=tmp_path / "first", log=quiet)
+    with pytest.raises(BinsightError, match="no checkpoint"):
+        train(data, tmp_path / "none", tiny_config("train.detector.epochs=0"), init=tmp_path / "missing", log=quiet)

@@ -14,7 +14,7 @@ def cmd_train(args: argparse.Namespace) -> int:
     # On --resume without --config/--set the run's own config is used; otherwise it must match it.
     given = args.config is not None or bool(args.sets)
     cfg = load_config(args.config, args.sets) if (given or not args.resume) else None
-    train(args.data, args.out, cfg, resume=args.resume)
+    train(args.data, args.out, cfg, resume=args.resume, init=args.init)
     return 0
 
 
@@ -38,6 +38,12 @@ def register(sub: argparse._SubParsersAction, common: Callable[[argparse.Argumen
     t.add_argument("--data", required=True, metavar="DIR", help="BOP dataset (models/, train_pbr/)")
     t.add_argument("--out", required=True, metavar="RUN", help="run folder")
     t.add_argument("--resume", action="store_true", help="continue RUN/checkpoint.pt exactly")
+    t.add_argument(
+        "--init",
+        metavar="RUN0",
+        help="start a new run from RUN0's weights (fine-tune on more data or for more epochs; same part and "
+        "network config; optimiser and schedule start afresh; a stage with 0 epochs keeps RUN0's network)",
+    )
     common(t)
     t.set_defaults(func=cmd_train)
 

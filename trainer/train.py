@@ -153,6 +153,43 @@ def load_checkpoint(run: Path) -> dict[str, Any]:
         raise BinsightError(f"not a readable checkpoint: {e}", file=path) from None
 
 
+def init_from(src_run: Path, models: dict[str, torch.nn.Module], config: Config, obj: ds.ObjectInfo) -> dict[str, Any]:
+    """Loads another run's weights into `models`; refuses a run of another part or architecture."""
+    src = load_checkpoint(src_run)
+    path = src_run / CHECKPOINT
+    if "models" not in src:
+        raise BinsightError("the init run's checkpoint holds no weights yet", file=path)
+    theirs = Config.model_validate(src["config"]).train
+    ours = config.train
+    # The networks' shapes and output scaling: everything build_models reads.
+    diff = _config_diff(theirs.net.model_dump(), ours.net.model_dump(), "train.net")
+    if theirs.loss.vote_scale_px != ours.loss.vote_scale_px:
+        diff.append(f"train.loss.vote_scale_px: {theirs.loss.vote_scale_px!r} -> {ours.loss.vote_scale_px!r}")
+    if theirs.data.crop_size != ours.data.crop_size:
+        diff.append(f"train.data.crop_size: {theirs.data.crop_size!r} -> {ours.data.crop_size!r}")
+    if diff:
+        raise BinsightError("the init run's networks differ from this config's: " + "; ".join(diff), file=path)
+    kp = np.asarray(src["object"]["keypoints"], np.float64)
+    if src["object"]["obj_id"] != obj.obj_id or kp.shape != obj.keypoints.shape or not np.allclose(
+        kp, obj.keypoints, atol=1e-6
+    ):
+        raise BinsightError(
+            "the init run was trained for other keypoints (another part, or another cad.n_keypoints) "
+            "than this dataset's models", file=path)
+    for k, m in models.items():
+        try:
+            m.load_state_dict(src["models"][k])
+        except (KeyError, RuntimeError) as e:
+            raise BinsightError(f"the init run's {k} network does not fit: {e}", file=path) from None
+    return {
+        "run": str(src_run.resolve()),
+        "global_step": int(src["global_step"]),
+        "finished": bool(src["finished"]),
+        "dataset_hash": src["dataset_hash"],
+        "history": src["history"],
+    }
+
+
 def _config_diff(a: dict[str, Any], b: dict[str, Any], prefix: str = "train") -> list[str]:
     out = []
     for k in sorted(set(a) | set(b)):
@@ -241,12 +278,17 @@ def train(
     resume: bool = False,
     on_step: Callable[[str, int], None] | None = None,
     log: Callable[[str], None] = print,
+    init: str | Path | None = None,
 ) -> dict[str, Any]:
     """Trains both networks into run_dir and exports them; returns the final checkpoint state.
-    `config` None on resume means: the run's own config. `on_step(stage, global_step)` is a test hook."""
+    `config` None on resume means: the run's own config. `on_step(stage, global_step)` is a test hook.
+    `init`: a run whose weights a new run starts from (more data or more epochs than that run had);
+    optimiser and schedule start afresh, a stage with 0 epochs keeps the init run's network."""
     data_dir, run = Path(data_dir), Path(run_dir)
     if not data_dir.is_dir():
         raise BinsightError("dataset folder not found", file=data_dir)
+    if init is not None and resume:
+        raise BinsightError("--init starts a new run; a resumed run continues from its own checkpoint", file=run)
     state: dict[str, Any] | None = None
     if resume:
         state = load_checkpoint(run)
@@ -293,6 +335,9 @@ def train(
             "history": [],
             "finished": False,
         }
+        if init is not None:
+            state["init"] = init_from(Path(init), models, config, prep.obj)
+            log(f"initialised from {init} (its step {state['init']['global_step']})")
         run.mkdir(parents=True, exist_ok=True)
         atomic.write_json(run / "config.json", config_to_dict(config))
     else:
