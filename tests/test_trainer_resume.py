@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 
@@ -83,7 +84,9 @@ def test_init_starts_a_new_run_from_another_runs_weights(data, tmp_path):
     c = _weights(tmp_path / "fresh")
     assert fresh["global_step"] == tuned["global_step"]
     assert any(not torch.equal(t, c["keypoints"][n]) for n, t in b["keypoints"].items())
-    assert (tmp_path / "tuned" / "keypoints.onnx").is_file()
+    card = json.loads((tmp_path / "tuned" / "model_card.json").read_text())
+    assert card["training"]["init"]["run"] == tuned["init"]["run"]
+    assert card["metrics"]["detector"]["from_init"] and "from_init" not in card["metrics"]["keypoints"]
 
 
 def test_init_refuses_another_network_and_resume(data, tmp_path):

@@ -46,6 +46,9 @@ def model_card(state: dict[str, Any]) -> dict[str, Any]:
     k, s = len(obj["keypoints"]), cfg.data.crop_size
     h, w = cfg.data.det_height, cfg.data.det_width
     last = {}
+    # A stage skipped in a run started with --init keeps the init run's network, and its metrics.
+    for row in state.get("init", {}).get("history", []):
+        last[row["stage"]] = row["val"] | {"epoch": row["epoch"], "from_init": True}
     for row in state["history"]:
         last[row["stage"]] = row["val"] | {"epoch": row["epoch"]}
     return {
