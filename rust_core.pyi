@@ -161,6 +161,21 @@ def estimate_poses(
     {"R", "t", "confidence", "uncertainty", "rmse", "inlier_fraction", "detections", "centre",
     "icp" (dict | None), "chosen", "hypotheses", "cloud_points", "cloud_filtered"}."""
 
+def refine_depth(
+    views: list[dict[str, Any]],
+    vertices: _Array,
+    faces: _Array,
+    poses: list[tuple[_Array, _Array]],
+    **params: Any,
+) -> list[dict[str, Any]]:
+    """Polishes each (R, t) model-to-world pose against the views' sensor depth along the camera rays
+    (projective point-to-plane ICP on the mesh rendered at the pose). views: dicts with cam_K,
+    cam_R_w2c, cam_t_w2c and "depth" (H, W) in mm, 0 = none. params: iterations=4, tau_start=5.0,
+    tau_end=2.0 (mm band of measured vs rendered depth, shrinking by shrink=0.5 per iteration),
+    kernel_scale=1.0 (Tukey scale, of the band), min_pixels=50 (fewer: the pose is left as it was),
+    eps_rotation=1e-5, eps_translation=1e-3. One dict per pose: {"R", "t", "success", "pixels",
+    "rmse", "iterations"}."""
+
 def confidence(
     uncertainty: _Array,
     rmse: _Array,

@@ -57,3 +57,10 @@ def test_yaml_file_errors_name_the_file(tmp_path):
 def test_set_without_equals_is_refused():
     with pytest.raises(BinsightError, match="dotted.key=value"):
         load_config(sets=["cad.units"])
+
+
+def test_a_depth_refinement_band_that_grows_is_refused_naming_the_section():
+    with pytest.raises(BinsightError) as e:
+        load_config(sets=["validate.depth_refine.tau_start_mm=2", "validate.depth_refine.tau_end_mm=3"])
+    msg = str(e.value)
+    assert "validate.depth_refine" in msg and "tau_end_mm must not exceed tau_start_mm" in msg

@@ -380,3 +380,61 @@ def test_matching_evaluation_and_precision_recall(model, dtype):
         rust_core.precision_recall([0.5], [True, False], 1)
     with pytest.raises(ValueError):
         rust_core.evaluate_scene(R_est, t_est, [1.0], R_gt, t_gt, p, 102.0)
+
+
+# --- depth refinement ----------------------------------------------------------------------------
+def l_part_mesh():
+    import trimesh
+
+    a = trimesh.creation.box((80, 20, 6))
+    b = trimesh.creation.box((6, 20, 27))
+    b.apply_translation((-37, 0, 16.5))
+    m = trimesh.util.concatenate([a, b])
+    return np.asarray(m.vertices), np.asarray(m.faces)
+
+
+def rendered_views(V, F, cams, R, t, noise_mm, outlier_fraction, seed):
+    rng = np.random.default_rng(seed)
+    views = []
+    for c in cams:
+        Rc, tc = c["cam_R_w2c"] @ R, c["cam_R_w2c"] @ t + c["cam_t_w2c"]
+        d = np.asarray(rust_core.rasterize([(V @ Rc.T + tc, F)], c["cam_K"], 640, 480)["depth"], np.float32)
+        seen = d > 0
+        d[seen] += rng.normal(0, noise_mm, seen.sum()).astype(np.float32)
+        out = seen & (rng.uniform(size=d.shape) < outlier_fraction)
+        d[out] += 15.0  # e.g. the bin seen through a missed dot: far outside the band
+        views.append({**c, "depth": d})
+    return views
+
+
+@pytest.mark.parametrize("dtype", DTYPES)
+def test_refine_depth_pulls_an_offset_pose_onto_noisy_depth_with_outliers(dtype):
+    V, F = l_part_mesh()
+    Rg, tg = gt_pose(0.8, [0.0, 0.0, 0.0])
+    views = rendered_views(V, F, cameras(4, np.zeros(3)), Rg, tg, 0.3, 0.1, seed=3)
+    views = [{**v, "depth": v["depth"].astype(dtype)} for v in views]
+    R0, t0 = rot([0.3, -0.5, 0.8], math.radians(2.5)) @ Rg, tg + np.array([1.5, -1.2, 1.0])
+    before = add_error(R0, t0, Rg, tg, V)
+    (r,) = rust_core.refine_depth(views, V.astype(dtype), F, [(R0, t0)], iterations=10)
+    assert r["success"] and r["pixels"] > 1000 and 0 < r["rmse"] < 0.5 and r["iterations"] <= 10
+    assert add_error(r["R"], r["t"], Rg, tg, V) < 0.1 < before
+    assert rot_err_deg(r["R"], Rg) < 0.1
+
+
+def test_refine_depth_leaves_a_pose_without_depth_and_names_bad_input():
+    V, F = l_part_mesh()
+    R0, t0 = gt_pose(0.1, [0.0, 0.0, 0.0])
+    cams = cameras(2, np.zeros(3))
+    empty = [{**c, "depth": np.zeros((480, 640), np.float32)} for c in cams]
+    (r,) = rust_core.refine_depth(empty, V, F, [(R0, t0)])
+    assert not r["success"] and np.allclose(r["R"], R0) and np.allclose(r["t"], t0)
+    with pytest.raises(ValueError, match="tau_end"):
+        rust_core.refine_depth(empty, V, F, [(R0, t0)], tau_start=2.0, tau_end=3.0)
+    with pytest.raises(ValueError, match="unknown parameter"):
+        rust_core.refine_depth(empty, V, F, [(R0, t0)], taus=2.0)
+    with pytest.raises(ValueError, match=r"views\[1\]: missing key 'depth'"):
+        rust_core.refine_depth([empty[0], cams[1]], V, F, [(R0, t0)])
+    with pytest.raises(ValueError, match="faces"):
+        rust_core.refine_depth(empty, V, F + len(V), [(R0, t0)])
+    with pytest.raises(ValueError, match=r"poses\[0\]"):
+        rust_core.refine_depth(empty, V, F, [(R0, t0 * np.nan)])

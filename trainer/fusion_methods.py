@@ -3,17 +3,18 @@
 - multi_view ("ours"): keypoint-level fusion over all views (rust_core.estimate_poses);
 - single_view: the same call with one view at a time;
 - pose_fusion: single-view poses moved to the world frame, clustered, best score kept (CosyPose-like
-  with known cameras).
+  with known cameras);
+- depth_refined: the last step of each, every pose polished against the depth of the views it uses.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
 import rust_core
-from trainer.validate_config import FusionConfig
+from trainer.validate_config import DepthRefineConfig, FusionConfig
 
 
 @dataclass
@@ -89,3 +90,18 @@ def pose_fusion(per_view: dict[int, list[Estimate]], diameter: float, radius_fra
         else:
             clusters.append(Estimate(e.R, e.t, e.confidence, e.uncertainty, e.rmse, e.inlier_fraction, list(e.views)))
     return clusters
+
+
+def depth_refined(estimates: list[Estimate], cameras: list[dict], depths: list[np.ndarray], mesh_vertices: np.ndarray,
+                  mesh_faces: np.ndarray, cfg: DepthRefineConfig) -> list[Estimate]:
+    """Each pose refined against the sensor depth of `cameras` (rust_core.refine_depth); a pose the
+    refinement cannot use (too few agreeing pixels) stays. Confidences are the method's own."""
+    if not cfg.enabled or not estimates:
+        return estimates
+    views = [{**cam, "depth": d} for cam, d in zip(cameras, depths, strict=True)]
+    out = rust_core.refine_depth(
+        views, mesh_vertices, mesh_faces, [(e.R, e.t) for e in estimates], iterations=cfg.iterations,
+        tau_start=cfg.tau_start_mm, tau_end=cfg.tau_end_mm, shrink=cfg.shrink, kernel_scale=cfg.kernel_scale,
+        min_pixels=cfg.min_pixels)
+    return [replace(e, R=np.asarray(r["R"]), t=np.asarray(r["t"])) if r["success"] else e
+            for e, r in zip(estimates, out, strict=True)]

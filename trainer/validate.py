@@ -23,7 +23,14 @@ from generator import atomic, bop_io
 from generator.config import Config
 from generator.errors import BinsightError
 from trainer.evaluation import Tally, score_scene
-from trainer.fusion_methods import Estimate, fusion_params, multi_view, pose_fusion, single_view
+from trainer.fusion_methods import (
+    Estimate,
+    depth_refined,
+    fusion_params,
+    multi_view,
+    pose_fusion,
+    single_view,
+)
 from trainer.oracle import oracle_detections
 from trainer.recrop import Surface, recrop_boxes, refine, suppress_duplicates
 from trainer.test_scenes import load_scene, scene_dirs
@@ -182,9 +189,11 @@ def validate(cfg: Config, data: str | Path, run: str | Path | None, out: str | P
         if "single_view" in methods:
             t0 = time.time()
             per_view = single_view(cams, dets, obj.keypoints, obj.index, obj.symmetries, params)
+            per_view = {v: _refined(e, scene, [v], obj, vc) for v, e in per_view.items()}
             secs["single_view"] = time.time() - t0
             t0 = time.time()
-            est["pose_fusion"] = pose_fusion(per_view, obj.diameter, vc.pose_fusion_radius_fraction)
+            est["pose_fusion"] = _refined(pose_fusion(per_view, obj.diameter, vc.pose_fusion_radius_fraction),
+                                          scene, range(V), obj, vc)
             secs["pose_fusion"] = time.time() - t0 + secs["single_view"]
             # Single view is scored per view: the objects that view sees well.
             for v in range(V):
@@ -198,7 +207,8 @@ def validate(cfg: Config, data: str | Path, run: str | Path | None, out: str | P
             for v in range(V):
                 odets += oracle_detections(scene, v, obj.keypoints, obj_id, vc.oracle,
                                            vc.fusion.max_pixels_per_detection, vc.fusion.seed)
-            est["oracle"] = multi_view(cams, odets, obj.keypoints, obj.index, obj.symmetries, params)
+            est["oracle"] = _refined(multi_view(cams, odets, obj.keypoints, obj.index, obj.symmetries, params),
+                                     scene, range(V), obj, vc)
             secs["oracle"] = time.time() - t0
         t0 = time.time()
         for m in ("ours", "pose_fusion", "oracle"):
@@ -242,13 +252,28 @@ def validate(cfg: Config, data: str | Path, run: str | Path | None, out: str | P
 
 def _ours(predictor, scene, n: int, dets: list[dict], obj: ObjectModel, surface: Surface, params: dict,
           vc) -> list[Estimate]:
-    """Ours on the scene's first n views: keypoint-level fusion, then (if enabled) the re-crop pass."""
+    """Ours on the scene's first n views: keypoint-level fusion, then (if enabled) the re-crop pass and
+    the depth refinement."""
     cams = scene.cameras()[:n]
     sub = [d for d in dets if d["view"] < n]
     est = multi_view(cams, sub, obj.keypoints, obj.index, obj.symmetries, params)
     rc = vc.recrop
-    if not rc.enabled or not est:
-        return est
+    if rc.enabled and est:
+        est = _recropped(predictor, scene, n, cams, sub, est, obj, surface, params, vc)
+    return _refined(est, scene, range(n), obj, vc)
+
+
+def _refined(est: list[Estimate], scene, views, obj: ObjectModel, vc) -> list[Estimate]:
+    """The methods' last step: depth refinement on the views the method used."""
+    views = list(views)
+    return depth_refined(est, [scene.cameras()[v] for v in views], [scene.depth_mm(v) for v in views],
+                         obj.mesh.vertices, obj.mesh.faces, vc.depth_refine)
+
+
+def _recropped(predictor, scene, n: int, cams: list[dict], sub: list[dict], est: list[Estimate], obj: ObjectModel,
+               surface: Surface, params: dict, vc) -> list[Estimate]:
+    """The second pass: re-crops where the group has no detection, fused again; duplicates dropped."""
+    rc = vc.recrop
     boxes = recrop_boxes(est, scene.views[:n], scene.depth_mm, surface, rc, obj.diameter)
     rng = np.random.default_rng([vc.fusion.seed, scene.scene_id, n])
     recrops: dict[int, list[dict]] = {}

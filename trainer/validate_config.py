@@ -62,6 +62,30 @@ class RecropConfig(Section):
     duplicate_radius_fraction: float = Field(0.1, ge=0, le=1)
 
 
+class DepthRefineConfig(Section):
+    """The last step of every method (rust_core.refine_depth): each pose polished against the sensor
+    depth of the views the method uses, along the camera rays. Chosen on the 6 tuning scenes (seed
+    1000, bench preset, session-8 network, 80 correct objects; session 9): mean error of the correct
+    detections 1.68 mm / 4.31 deg -> 1.17 / 3.05 (median 1.38 / 3.10 -> 0.65 / 1.51), none lost;
+    6 or 10 iterations or a 0.5 Tukey scale end no better on average, and some lose a detection."""
+
+    enabled: bool = True
+    iterations: int = Field(4, ge=1, le=100)
+    tau_start_mm: float = Field(5.0, gt=0, le=100)
+    tau_end_mm: float = Field(2.0, gt=0, le=100)
+    shrink: float = Field(0.5, gt=0, le=1)
+    kernel_scale: float = Field(1.0, gt=0, le=10)
+    # Fewer pixels within the band over all views: the pose stays as the method left it (a part seen
+    # edge-on, or whose depth is mostly missing, is not pulled by a few hundred pixels).
+    min_pixels: int = Field(1000, ge=6)
+
+    @model_validator(mode="after")
+    def _band(self) -> DepthRefineConfig:
+        if self.tau_end_mm > self.tau_start_mm:
+            raise ValueError("tau_end_mm must not exceed tau_start_mm")
+        return self
+
+
 class ValidateConfig(Section):
     split: Literal["test", "train_pbr"] = "test"
     views: int = Field(0, ge=0, le=1024)  # views per scene used (the first V); 0 = all
@@ -83,6 +107,7 @@ class ValidateConfig(Section):
     det_threshold: float | None = Field(None, gt=0.0, lt=1.0)
     fusion: FusionConfig = FusionConfig()
     recrop: RecropConfig = RecropConfig()
+    depth_refine: DepthRefineConfig = DepthRefineConfig()
     oracle: OracleConfig = OracleConfig()
 
     @model_validator(mode="after")

@@ -2,6 +2,7 @@
 
 pub mod bop;
 pub mod camera;
+pub mod depth_refine;
 pub mod error;
 pub mod fusion;
 pub mod geom;

@@ -4,6 +4,7 @@
 
 use crate::bop::ContinuousSymmetry;
 use crate::camera::{depth_to_world, Camera};
+use crate::depth_refine;
 use crate::fusion::{self, Candidate, CropBox, Detection, Field, Heatmaps, ViewMode};
 use crate::geom::{check_pose, points3, Pose};
 use crate::icp::{self, IcpParams, IcpResult};
@@ -936,6 +937,106 @@ fn estimate_poses<'py>(
 }
 
 // ------------------------------------------------------------------------------------------
+// Depth refinement
+
+/// Polishes every pose of one scene's estimates against the views' sensor depth along the rays
+/// (rust_core::depth_refine). `views`: dicts with cam_K, cam_R_w2c, cam_t_w2c and "depth" (H, W)
+/// in mm (0 = none); `vertices` (N, 3) / `faces` (M, 3): the model mesh; `poses`: (R, t)
+/// model-to-world pairs. One dict per pose: R, t, success, pixels, rmse, iterations.
+#[pyfunction]
+#[pyo3(signature = (views, vertices, faces, poses, **kwargs))]
+fn refine_depth<'py>(
+    py: Python<'py>,
+    views: &Bound<'py, PyAny>,
+    vertices: &Bound<'py, PyAny>,
+    faces: &Bound<'py, PyAny>,
+    poses: &Bound<'py, PyAny>,
+    kwargs: Option<&Bound<'py, PyDict>>,
+) -> PyResult<Bound<'py, PyList>> {
+    let (vd, _) = shaped(vertices, "vertices", &[None, Some(3)])?;
+    finite(&vd, "vertices")?;
+    let (fd, _) = shaped(faces, "faces", &[None, Some(3)])?;
+    if fd.iter().any(|x| *x < 0.0 || x.fract() != 0.0) {
+        return Err(err("faces: indices must be non-negative integers"));
+    }
+    let mesh = depth_refine::Mesh::new(
+        vd.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect(),
+        fd.chunks_exact(3)
+            .map(|c| [c[0] as usize, c[1] as usize, c[2] as usize])
+            .collect(),
+    )
+    .map_err(to_py)?;
+    let mut cams = Vec::new();
+    let mut depths: Vec<(Vec<f32>, usize, usize)> = Vec::new();
+    for (i, v) in views.try_iter()?.enumerate() {
+        let v = v?;
+        let ctx = format!("views[{i}]");
+        cams.push(camera(&v, &ctx)?);
+        let d = v
+            .get_item("depth")
+            .map_err(|_| err(format!("{ctx}: missing key 'depth'")))?;
+        let arr = f32_view(&d, &format!("{ctx}.depth"))?;
+        let shape = arr.shape().to_vec();
+        if shape.len() != 2 {
+            return Err(err(format!("{ctx}.depth: expected (H, W), got {shape:?}")));
+        }
+        let data = arr
+            .as_slice()
+            .map_err(|e| err(format!("{ctx}.depth: {e}")))?;
+        if data.iter().any(|x| !x.is_finite()) {
+            return Err(err(format!("{ctx}.depth: non-finite value")));
+        }
+        depths.push((data.to_vec(), shape[1], shape[0]));
+    }
+    let mut ps = Vec::new();
+    for (i, q) in poses.try_iter()?.enumerate() {
+        let q = q?;
+        ps.push(pose_of(
+            &q.get_item(0)?,
+            &q.get_item(1)?,
+            &format!("poses[{i}]"),
+        )?);
+    }
+    let b = depth_refine::DepthRefineParams::default();
+    let mut kw = Kw::new(kwargs);
+    let p = depth_refine::DepthRefineParams {
+        iterations: kw.usize("iterations", b.iterations)?,
+        tau_start: kw.f64("tau_start", b.tau_start)?,
+        tau_end: kw.f64("tau_end", b.tau_end)?,
+        shrink: kw.f64("shrink", b.shrink)?,
+        kernel_scale: kw.f64("kernel_scale", b.kernel_scale)?,
+        min_pixels: kw.usize("min_pixels", b.min_pixels)?,
+        eps_rotation: kw.f64("eps_rotation", b.eps_rotation)?,
+        eps_translation: kw.f64("eps_translation", b.eps_translation)?,
+    };
+    kw.finish()?;
+    let dv: Vec<depth_refine::DepthView> = cams
+        .iter()
+        .zip(&depths)
+        .map(|(cam, (d, w, h))| depth_refine::DepthView {
+            cam,
+            width: *w,
+            height: *h,
+            depth: d,
+        })
+        .collect();
+    let out = py
+        .detach(|| depth_refine::refine_depth(&mesh, &dv, &ps, &p))
+        .map_err(to_py)?;
+    let list = PyList::empty(py);
+    for r in &out {
+        let d = PyDict::new(py);
+        put_pose(&d, &r.pose)?;
+        d.set_item("success", r.success)?;
+        d.set_item("pixels", r.pixels)?;
+        d.set_item("rmse", r.rmse)?;
+        d.set_item("iterations", r.iterations)?;
+        list.append(d)?;
+    }
+    Ok(list)
+}
+
+// ------------------------------------------------------------------------------------------
 // Confidence
 
 /// exp(−(w_kp·U + w_rmse·rmse + w_outlier·(1 − inlier_fraction))), element-wise on 1-D arrays.
@@ -1243,6 +1344,7 @@ pub(crate) fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(keypoint_uncertainty, m)?)?;
     m.add_function(wrap_pyfunction!(ransac_pose, m)?)?;
     m.add_function(wrap_pyfunction!(estimate_poses, m)?)?;
+    m.add_function(wrap_pyfunction!(refine_depth, m)?)?;
     m.add_function(wrap_pyfunction!(confidence, m)?)?;
     m.add_function(wrap_pyfunction!(fit_confidence, m)?)?;
     m.add_function(wrap_pyfunction!(symmetry_transforms, m)?)?;

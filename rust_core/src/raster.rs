@@ -44,11 +44,11 @@ fn check(inst: &Instance, n: usize) -> Result<()> {
     Ok(())
 }
 
-/// Draws one instance into a z-buffer.
+/// Draws one instance into a z-buffer; `index` receives `id`, or the face's index when `id` is None.
 fn draw(
     k: &Matrix3<f64>,
     inst: &Instance,
-    id: i32,
+    id: Option<i32>,
     width: usize,
     height: usize,
     depth: &mut [f32],
@@ -65,7 +65,8 @@ fn draw(
             Some((p.x / p.z, p.y / p.z, v[2]))
         })
         .collect();
-    for f in inst.faces {
+    for (fi, f) in inst.faces.iter().enumerate() {
+        let id = id.unwrap_or(fi as i32);
         let (Some(a), Some(b), Some(c)) = (proj[f[0]], proj[f[1]], proj[f[2]]) else {
             continue; // behind the near plane: parts are always well in front of the camera
         };
@@ -133,7 +134,15 @@ pub fn rasterize(
     let mut depth = vec![0f32; width * height];
     let mut index = vec![-1i32; width * height];
     for (n, inst) in instances.iter().enumerate() {
-        draw(k, inst, n as i32, width, height, &mut depth, &mut index);
+        draw(
+            k,
+            inst,
+            Some(n as i32),
+            width,
+            height,
+            &mut depth,
+            &mut index,
+        );
     }
     let masks = if amodal {
         instances
@@ -141,7 +150,7 @@ pub fn rasterize(
             .map(|inst| {
                 let mut d = vec![0f32; width * height];
                 let mut ix = vec![-1i32; width * height];
-                draw(k, inst, 0, width, height, &mut d, &mut ix);
+                draw(k, inst, Some(0), width, height, &mut d, &mut ix);
                 ix.iter().map(|&v| v >= 0).collect()
             })
             .collect()
@@ -157,6 +166,25 @@ pub fn rasterize(
         },
         masks,
     ))
+}
+
+/// One instance alone, its `index` holding the face seen at each pixel (-1 = background): for
+/// refinements that need the surface normal there. No checks: callers pass validated meshes.
+pub fn rasterize_faces(k: &Matrix3<f64>, inst: &Instance, width: usize, height: usize) -> Raster {
+    let mut depth = vec![0f32; width * height];
+    let mut index = vec![-1i32; width * height];
+    draw(k, inst, None, width, height, &mut depth, &mut index);
+    Raster {
+        width,
+        height,
+        depth,
+        index,
+    }
+}
+
+/// Checks a mesh once (face indices in range, finite vertices).
+pub fn check_instance(inst: &Instance) -> Result<()> {
+    check(inst, 0)
 }
 
 #[cfg(test)]

@@ -1,0 +1,503 @@
+//! Depth refinement: each estimated pose polished against the sensor depth of every view along
+//! the camera rays (projective point-to-plane ICP, as in KinectFusion).
+//!
+//! Why besides the fused-cloud ICP: a stereo sensor errs along its rays, and the cloud ICP pairs
+//! each measured point with its *nearest* model point, which on a thin part is often another face
+//! than the one the ray hit, so the part slides. Here the model is rendered at the current pose in
+//! each view; a pixel pairs its measured point with the rendered surface point on the same ray, is
+//! used only while the two depths agree within `tau`, and pulls along the rendered face's normal
+//! (Tukey-weighted). `tau` shrinks from `tau_start` to `tau_end`. A part lying on or under another
+//! needs no occlusion model: where the other is seen, the measured depth is outside the band.
+//! Tried and left out (session 9, tuning scenes): occlusion by the scene's other estimates (no
+//! better, and a wrong estimate overlapping a correct one blanked it out); dropping pixels within
+//! 1-3 px of the rendered silhouette or depth steps (worse: the thin side faces, only a few pixels
+//! wide, are what fixes the part sideways).
+
+use crate::camera::Camera;
+use crate::error::{CoreError, Result};
+use crate::geom::{check_pose, exp_so3, Pose};
+use crate::raster::{self, Instance};
+use nalgebra::{Matrix3, Matrix6, Vector3, Vector6};
+use rayon::prelude::*;
+
+/// One view: its camera and its sensor depth (planar z, mm, row-major, 0 = no measurement).
+pub struct DepthView<'a> {
+    pub cam: &'a Camera,
+    pub width: usize,
+    pub height: usize,
+    pub depth: &'a [f32],
+}
+
+/// A triangle mesh in the model frame with its face normals.
+pub struct Mesh {
+    vertices: Vec<[f64; 3]>,
+    faces: Vec<[usize; 3]>,
+    normals: Vec<Vector3<f64>>,
+}
+
+impl Mesh {
+    pub fn new(vertices: Vec<[f64; 3]>, faces: Vec<[usize; 3]>) -> Result<Self> {
+        if faces.is_empty() {
+            return Err(CoreError::input("faces", "empty mesh"));
+        }
+        raster::check_instance(&Instance {
+            vertices: &vertices,
+            faces: &faces,
+        })?;
+        let normals = faces
+            .iter()
+            .map(|f| {
+                let [a, b, c] = f.map(|i| Vector3::from(vertices[i]));
+                // Degenerate faces get a zero normal: their pixels then carry no weight.
+                (b - a)
+                    .cross(&(c - a))
+                    .try_normalize(1e-12)
+                    .unwrap_or_else(Vector3::zeros)
+            })
+            .collect();
+        Ok(Mesh {
+            vertices,
+            faces,
+            normals,
+        })
+    }
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct DepthRefineParams {
+    pub iterations: usize,
+    /// Agreement band (mm) between measured and rendered depth: first and last iteration.
+    pub tau_start: f64,
+    pub tau_end: f64,
+    /// Per-iteration factor from `tau_start` down to `tau_end`.
+    pub shrink: f64,
+    /// Tukey scale as a fraction of the current band.
+    pub kernel_scale: f64,
+    /// Fewer agreeing pixels than this over all views: the pose is left as it was.
+    pub min_pixels: usize,
+    /// Converged when the update is below these (rad, mm) once the band has reached `tau_end`.
+    pub eps_rotation: f64,
+    pub eps_translation: f64,
+}
+
+impl Default for DepthRefineParams {
+    fn default() -> Self {
+        DepthRefineParams {
+            iterations: 4,
+            tau_start: 5.0,
+            tau_end: 2.0,
+            shrink: 0.5,
+            kernel_scale: 1.0,
+            min_pixels: 50,
+            eps_rotation: 1e-5,
+            eps_translation: 1e-3,
+        }
+    }
+}
+
+impl DepthRefineParams {
+    pub fn validate(&self) -> Result<()> {
+        let pos = |v: f64, name: &str| {
+            if v > 0.0 && v.is_finite() {
+                Ok(())
+            } else {
+                Err(CoreError::input(name, "must be a finite number > 0"))
+            }
+        };
+        pos(self.tau_start, "tau_start")?;
+        pos(self.tau_end, "tau_end")?;
+        pos(self.kernel_scale, "kernel_scale")?;
+        if self.tau_end > self.tau_start {
+            return Err(CoreError::input("tau_end", "must be <= tau_start"));
+        }
+        if !(self.shrink > 0.0 && self.shrink <= 1.0) {
+            return Err(CoreError::input("shrink", "must be in (0, 1]"));
+        }
+        if !(self.eps_rotation >= 0.0 && self.eps_translation >= 0.0) {
+            return Err(CoreError::input("eps_rotation", "must be >= 0"));
+        }
+        Ok(())
+    }
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct Refined {
+    pub pose: Pose,
+    /// Whether the pose was refined (enough agreeing pixels throughout); otherwise `pose` is the input.
+    pub success: bool,
+    /// Pixels with non-zero weight in the last iteration, and their weighted RMS residual (mm).
+    pub pixels: usize,
+    pub rmse: f64,
+    pub iterations: usize,
+}
+
+fn placed(mesh: &Mesh, pose_c: &Pose) -> Vec<[f64; 3]> {
+    mesh.vertices
+        .iter()
+        .map(|v| pose_c.apply(&Vector3::from(*v)).into())
+        .collect()
+}
+
+/// Normal equations of one view at `pose`: (JᵀWJ, JᵀWr, Σwr², pixels used).
+fn accumulate(
+    mesh: &Mesh,
+    view: &DepthView,
+    pose: &Pose,
+    tau: f64,
+    c: f64,
+) -> (Matrix6<f64>, Vector6<f64>, f64, usize) {
+    let mut a = Matrix6::zeros();
+    let mut b = Vector6::zeros();
+    let (mut sse, mut n) = (0.0, 0usize);
+    let pose_c = view.cam.w2c.compose(pose);
+    let verts = placed(mesh, &pose_c);
+    // Render only the part's bounding box: the principal point moves with the window.
+    let (mut x0, mut y0, mut x1, mut y1) = (f64::MAX, f64::MAX, f64::MIN, f64::MIN);
+    for v in &verts {
+        match view.cam.project_cam(&Vector3::from(*v)) {
+            Some(uv) => {
+                x0 = x0.min(uv.x);
+                y0 = y0.min(uv.y);
+                x1 = x1.max(uv.x);
+                y1 = y1.max(uv.y);
+            }
+            None => return (a, b, sse, n), // behind the camera: this view does not see it
+        }
+    }
+    let x0 = (x0.floor() - 1.0).max(0.0) as usize;
+    let y0 = (y0.floor() - 1.0).max(0.0) as usize;
+    let x1 = ((x1.ceil() + 1.0).max(-1.0) as usize).min(view.width - 1);
+    let y1 = ((y1.ceil() + 1.0).max(-1.0) as usize).min(view.height - 1);
+    if x0 > x1 || y0 > y1 {
+        return (a, b, sse, n);
+    }
+    let (bw, bh) = (x1 - x0 + 1, y1 - y0 + 1);
+    let mut k = view.cam.k;
+    k[(0, 2)] -= x0 as f64;
+    k[(1, 2)] -= y0 as f64;
+    let r = raster::rasterize_faces(
+        &k,
+        &Instance {
+            vertices: &verts,
+            faces: &mesh.faces,
+        },
+        bw,
+        bh,
+    );
+    let c2w = view.cam.c2w();
+    for yy in 0..bh {
+        for xx in 0..bw {
+            let f = r.index[yy * bw + xx];
+            if f < 0 {
+                continue;
+            }
+            let (gx, gy) = (xx + x0, yy + y0);
+            let gi = gy * view.width + gx;
+            let z = r.depth[yy * bw + xx] as f64;
+            let d = view.depth[gi] as f64;
+            if d.is_nan() || d <= 0.0 || (d - z).abs() >= tau {
+                continue;
+            }
+            let s = c2w.apply(&view.cam.backproject_cam(gx as f64, gy as f64, d));
+            let m = c2w.apply(&view.cam.backproject_cam(gx as f64, gy as f64, z));
+            let nrm = pose.r * mesh.normals[f as usize];
+            let res = nrm.dot(&(s - m));
+            let u = res / c;
+            if u.abs() >= 1.0 {
+                continue;
+            }
+            let w = (1.0 - u * u).powi(2);
+            let jr = (m - pose.t).cross(&nrm);
+            let jac = Vector6::new(jr.x, jr.y, jr.z, nrm.x, nrm.y, nrm.z);
+            a += w * jac * jac.transpose();
+            b += w * res * jac;
+            sse += w * res * res;
+            n += 1;
+        }
+    }
+    (a, b, sse, n)
+}
+
+fn refine_one(mesh: &Mesh, views: &[DepthView], start: &Pose, p: &DepthRefineParams) -> Refined {
+    let mut pose = *start;
+    let mut tau = p.tau_start;
+    let (mut pixels, mut rmse, mut it) = (0, 0.0, 0);
+    let failed = |it| Refined {
+        pose: *start,
+        success: false,
+        pixels: 0,
+        rmse: 0.0,
+        iterations: it,
+    };
+    while it < p.iterations {
+        let c = p.kernel_scale * tau;
+        let (mut a, mut b, mut sse, mut n) = (Matrix6::zeros(), Vector6::zeros(), 0.0, 0usize);
+        for view in views {
+            let (va, vb, vs, vn) = accumulate(mesh, view, &pose, tau, c);
+            a += va;
+            b += vb;
+            sse += vs;
+            n += vn;
+        }
+        it += 1;
+        if n < p.min_pixels.max(6) {
+            return failed(it);
+        }
+        let Some(chol) = (a + Matrix6::identity() * 1e-9 * a.trace().max(1e-12)).cholesky() else {
+            return failed(it);
+        };
+        let xi = chol.solve(&b);
+        if !xi.iter().all(|v| v.is_finite()) {
+            return failed(it);
+        }
+        let w = Vector3::new(xi[0], xi[1], xi[2]);
+        let dt = Vector3::new(xi[3], xi[4], xi[5]);
+        let r: Matrix3<f64> = exp_so3(&w) * pose.r;
+        pose = Pose::new(r, pose.t + dt);
+        pixels = n;
+        rmse = (sse / n as f64).sqrt();
+        let settled = tau <= p.tau_end;
+        if settled && w.norm() < p.eps_rotation && dt.norm() < p.eps_translation {
+            break;
+        }
+        tau = (tau * p.shrink).max(p.tau_end);
+    }
+    Refined {
+        pose,
+        success: true,
+        pixels,
+        rmse,
+        iterations: it,
+    }
+}
+
+/// Refines every pose of `poses` (model-to-world) against the views' depth, each on its own.
+pub fn refine_depth(
+    mesh: &Mesh,
+    views: &[DepthView],
+    poses: &[Pose],
+    p: &DepthRefineParams,
+) -> Result<Vec<Refined>> {
+    p.validate()?;
+    for (i, v) in views.iter().enumerate() {
+        if v.width == 0 || v.height == 0 || v.depth.len() != v.width * v.height {
+            return Err(CoreError::input(
+                format!("views[{i}].depth"),
+                format!(
+                    "{} values for a {}x{} image",
+                    v.depth.len(),
+                    v.width,
+                    v.height
+                ),
+            ));
+        }
+    }
+    for (i, q) in poses.iter().enumerate() {
+        check_pose(q, &format!("poses[{i}]"))?;
+    }
+    Ok(poses
+        .par_iter()
+        .map(|start| refine_one(mesh, views, start, p))
+        .collect())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geom::{axis_angle, rotation_distance};
+    use crate::synth;
+
+    /// An L of two boxes (mm): no symmetry, so depth fixes all six degrees of freedom.
+    fn l_part() -> Mesh {
+        let mut v: Vec<[f64; 3]> = Vec::new();
+        let mut f: Vec<[usize; 3]> = Vec::new();
+        for (lo, hi) in [
+            ([-40.0, -10.0, -3.0], [40.0, 10.0, 3.0]),
+            ([-40.0, -10.0, 3.0], [-34.0, 10.0, 30.0]),
+        ] {
+            let o = v.len();
+            for i in 0..8 {
+                v.push([
+                    if i & 1 == 0 { lo[0] } else { hi[0] },
+                    if i & 2 == 0 { lo[1] } else { hi[1] },
+                    if i & 4 == 0 { lo[2] } else { hi[2] },
+                ]);
+            }
+            for q in [
+                [0, 1, 3, 2],
+                [4, 6, 7, 5],
+                [0, 4, 5, 1],
+                [2, 3, 7, 6],
+                [0, 2, 6, 4],
+                [1, 5, 7, 3],
+            ] {
+                f.push([o + q[0], o + q[1], o + q[2]]);
+                f.push([o + q[0], o + q[2], o + q[3]]);
+            }
+        }
+        Mesh::new(v, f).unwrap()
+    }
+
+    fn depth_of(mesh: &Mesh, cam: &Camera, poses: &[Pose]) -> Vec<f32> {
+        let placed: Vec<Vec<[f64; 3]>> = poses
+            .iter()
+            .map(|p| placed(mesh, &cam.w2c.compose(p)))
+            .collect();
+        let inst: Vec<Instance> = placed
+            .iter()
+            .map(|v| Instance {
+                vertices: v,
+                faces: &mesh.faces,
+            })
+            .collect();
+        raster::rasterize(&cam.k, &inst, 640, 480, false)
+            .unwrap()
+            .0
+            .depth
+    }
+
+    fn views<'a>(cams: &'a [Camera], depths: &'a [Vec<f32>]) -> Vec<DepthView<'a>> {
+        cams.iter()
+            .zip(depths)
+            .map(|(cam, d)| DepthView {
+                cam,
+                width: 640,
+                height: 480,
+                depth: d,
+            })
+            .collect()
+    }
+
+    fn off(p: &Pose) -> Pose {
+        let d = axis_angle(&Vector3::new(0.3, -0.5, 0.8).normalize(), 2f64.to_radians());
+        Pose::new(d * p.r, p.t + Vector3::new(1.5, -1.0, 0.8))
+    }
+
+    #[test]
+    fn an_offset_pose_is_pulled_back_onto_exact_depth() {
+        let mesh = l_part();
+        let truth = synth::pose(0.7, Vector3::new(0.0, 0.0, 0.0));
+        let cams = synth::cameras(4, Vector3::zeros());
+        let depths: Vec<Vec<f32>> = cams.iter().map(|c| depth_of(&mesh, c, &[truth])).collect();
+        let p = DepthRefineParams {
+            iterations: 30,
+            ..Default::default()
+        };
+        let r = &refine_depth(&mesh, &views(&cams, &depths), &[off(&truth)], &p).unwrap()[0];
+        assert!(r.success, "{r:?}");
+        assert!((r.pose.t - truth.t).norm() < 0.02, "{r:?}");
+        assert!(
+            rotation_distance(&r.pose.r, &truth.r).to_degrees() < 0.02,
+            "{r:?}"
+        );
+        assert!(r.pixels > 1000 && r.rmse < 0.05, "{r:?}");
+    }
+
+    #[test]
+    fn depth_outside_the_band_does_not_pull() {
+        // A slab 8 mm behind the part (beyond tau_start) and noise-free part depth: the slab's
+        // pixels never enter, so the pose still lands on the truth.
+        let mesh = l_part();
+        let truth = synth::pose(0.2, Vector3::zeros());
+        let cams = synth::cameras(3, Vector3::zeros());
+        let depths: Vec<Vec<f32>> = cams
+            .iter()
+            .map(|c| {
+                let mut d = depth_of(&mesh, c, &[truth]);
+                let mut k = 0;
+                for z in d.iter_mut() {
+                    k += 1;
+                    if *z > 0.0 && k % 3 == 0 {
+                        *z += 8.0;
+                    }
+                }
+                d
+            })
+            .collect();
+        let p = DepthRefineParams {
+            iterations: 30,
+            ..Default::default()
+        };
+        let r = &refine_depth(&mesh, &views(&cams, &depths), &[off(&truth)], &p).unwrap()[0];
+        assert!(r.success);
+        assert!((r.pose.t - truth.t).norm() < 0.05, "{r:?}");
+        assert!(
+            rotation_distance(&r.pose.r, &truth.r).to_degrees() < 0.05,
+            "{r:?}"
+        );
+    }
+
+    #[test]
+    fn a_part_lying_on_another_is_refined_on_its_own_pixels() {
+        // Two parts, one 12 mm above the other and shifted: where the upper one is seen the
+        // measured depth is outside the lower one's band, so neither pulls the other.
+        let mesh = l_part();
+        let lower = synth::pose(0.4, Vector3::zeros());
+        let upper = synth::pose(1.2, Vector3::new(15.0, 5.0, 12.0));
+        let cams = synth::cameras(4, Vector3::zeros());
+        let depths: Vec<Vec<f32>> = cams
+            .iter()
+            .map(|c| depth_of(&mesh, c, &[lower, upper]))
+            .collect();
+        let p = DepthRefineParams {
+            iterations: 30,
+            ..Default::default()
+        };
+        let r = refine_depth(&mesh, &views(&cams, &depths), &[off(&lower), upper], &p).unwrap();
+        assert!((r[0].pose.t - lower.t).norm() < 0.05, "{:?}", r[0]);
+        assert!((r[1].pose.t - upper.t).norm() < 0.02, "{:?}", r[1]);
+    }
+
+    #[test]
+    fn without_enough_depth_the_pose_is_left_as_it_was() {
+        let mesh = l_part();
+        let start = synth::pose(0.3, Vector3::zeros());
+        let cams = synth::cameras(2, Vector3::zeros());
+        let depths = vec![vec![0f32; 640 * 480]; 2];
+        let r = &refine_depth(
+            &mesh,
+            &views(&cams, &depths),
+            &[start],
+            &DepthRefineParams::default(),
+        )
+        .unwrap()[0];
+        assert!(!r.success);
+        assert_eq!(r.pose, start);
+    }
+
+    #[test]
+    fn bad_parameters_and_inputs_are_errors_naming_the_field() {
+        let mesh = l_part();
+        let cams = synth::cameras(1, Vector3::zeros());
+        let good = vec![vec![0f32; 640 * 480]];
+        let start = [synth::pose(0.3, Vector3::zeros())];
+        let bad = DepthRefineParams {
+            tau_end: 6.0,
+            ..Default::default()
+        };
+        let e = refine_depth(&mesh, &views(&cams, &good), &start, &bad).unwrap_err();
+        assert!(e.to_string().contains("tau_end"), "{e}");
+        let short = vec![vec![0f32; 10]];
+        let e = refine_depth(
+            &mesh,
+            &views(&cams, &short),
+            &start,
+            &DepthRefineParams::default(),
+        )
+        .unwrap_err();
+        assert!(e.to_string().contains("views[0].depth"), "{e}");
+        let nan = [Pose::new(
+            Matrix3::identity(),
+            Vector3::new(f64::NAN, 0.0, 0.0),
+        )];
+        let e = refine_depth(
+            &mesh,
+            &views(&cams, &good),
+            &nan,
+            &DepthRefineParams::default(),
+        )
+        .unwrap_err();
+        assert!(e.to_string().contains("poses[0]"), "{e}");
+        assert!(Mesh::new(vec![[0.0; 3]; 3], vec![[0, 1, 5]]).is_err());
+    }
+}
