@@ -2,11 +2,15 @@
 
     .venv/bin/python bench/bench_depth_floor.py --data out/bench_paper/bracket/data [--scenes 4]
 
-For every evaluated object of the test scenes (the validation's rule), the cloud of its ground-truth
-visible-mask pixels in all views, from the sensor depth (depth/) and from the ideal depth (depth_gt/),
-is aligned by the pipeline's ICP starting *at the true pose*. Where ICP ends is the error that
-perfect detections, masks and keypoints would still get after ICP on that sensor: the mean
-translation / rotation error of correct detections (issue 7's 0.5 mm / 2 deg) cannot go below it.
+For every evaluated object of the test scenes (the validation's rule), starting *at the true pose*,
+on the sensor depth (depth/) and on the ideal depth (depth_gt/):
+- "cloud ICP": the cloud of its ground-truth visible-mask pixels in all views, aligned by the
+  pipeline's ICP;
+- "depth refinement": the validation's last step (rust_core.refine_depth, validate.depth_refine)
+  on all views' depth.
+Where each ends is the error that perfect detections, masks and keypoints would still get from that
+step on that sensor: the mean translation / rotation error of correct detections (issue 7's 0.5 mm
+/ 2 deg) is bounded by it, whatever the network.
 """
 
 from __future__ import annotations
@@ -47,24 +51,35 @@ def main() -> int:
         "sensor depth": lambda sc, v: sc.depth_mm(v),
         "ideal depth": lambda sc, v: bop_io.read_exr(bop_io.depth_gt_path(sc.dir, sc.views[v].im_id)),
     }
-    rows: dict[str, list[tuple[float, float]]] = {k: [] for k in sources}
+    dr = vc.depth_refine
+    refine = {"iterations": dr.iterations, "tau_start": dr.tau_start_mm, "tau_end": dr.tau_end_mm,
+              "shrink": dr.shrink, "kernel_scale": dr.kernel_scale, "min_pixels": dr.min_pixels}
+    mesh = (np.asarray(obj.mesh.vertices), np.asarray(obj.mesh.faces))
+    steps = ("cloud ICP", "depth refinement")
+    rows: dict[tuple[str, str], list[tuple[float, float]]] = {(s, d): [] for s in steps for d in sources}
     for sd in scene_dirs(args.data, vc.split, args.scenes):
         sc = load_scene(sd, None)
-        for g in np.flatnonzero(sc.evaluated(obj.obj_id, vc.min_visib_fract)):
-            for name, depth_of in sources.items():
+        evaluated = np.flatnonzero(sc.evaluated(obj.obj_id, vc.min_visib_fract))
+        truths = [(sc.R_m2w[g], sc.t_m2w[g]) for g in evaluated]
+        for name, depth_of in sources.items():
+            views = [{**cam, "depth": depth_of(sc, v)} for v, cam in enumerate(sc.cameras())]
+            refined = rust_core.refine_depth(views, *mesh, truths, **refine)
+            for g, ref in zip(evaluated, refined, strict=True):
+                ends = {"depth refinement": (ref["R"], ref["t"])}
                 cloud = object_cloud(sc, int(g), depth_of)
-                if len(cloud) < 10:
-                    continue
-                r = obj.index.icp(cloud, sc.R_m2w[g], sc.t_m2w[g], **icp)
-                # The validation's "mm, deg": symmetry-aware translation and rotation errors.
-                e = rust_core.pose_errors(r["R"], r["t"], sc.R_m2w[g], sc.t_m2w[g], obj.points, obj.symmetries)
-                rows[name].append((e["te_sym"], e["re_sym"]))
-    print(f"ICP from the true pose on ground-truth-masked clouds, {args.data}")
-    print(f"{'depth':<14}{'objects':>8}{'te mean':>9}{'te med':>8}{'re mean':>9}{'re med':>8}   (mm, deg)")
-    for name, r in rows.items():
+                if len(cloud) >= 10:
+                    r = obj.index.icp(cloud, sc.R_m2w[g], sc.t_m2w[g], **icp)
+                    ends["cloud ICP"] = (r["R"], r["t"])
+                for step, (R, t) in ends.items():
+                    # The validation's "mm, deg": symmetry-aware translation and rotation errors.
+                    e = rust_core.pose_errors(R, t, sc.R_m2w[g], sc.t_m2w[g], obj.points, obj.symmetries)
+                    rows[(step, name)].append((e["te_sym"], e["re_sym"]))
+    print(f"From the true pose, {args.data}")
+    print(f"{'step':<18}{'depth':<14}{'objects':>8}{'te mean':>9}{'te med':>8}{'re mean':>9}{'re med':>8}   (mm, deg)")
+    for (step, name), r in rows.items():
         a = np.asarray(r)
         if len(a):
-            print(f"{name:<14}{len(a):>8}{a[:, 0].mean():>9.2f}{np.median(a[:, 0]):>8.2f}"
+            print(f"{step:<18}{name:<14}{len(a):>8}{a[:, 0].mean():>9.2f}{np.median(a[:, 0]):>8.2f}"
                   f"{a[:, 1].mean():>9.2f}{np.median(a[:, 1]):>8.2f}")
     return 0
 

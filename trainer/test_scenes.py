@@ -36,6 +36,8 @@ class TestScene:
     t_m2w: np.ndarray  # (G, 3)
     visib: np.ndarray  # (V, G) visib_fract of each ground truth in each chosen view
     px_visib: np.ndarray  # (V, G)
+    # The renderer's exact depth (depth_gt/) instead of the sensor's: what a perfect sensor would give.
+    ideal_depth: bool = False
     _depth: dict[int, np.ndarray] = field(default_factory=dict, repr=False)
 
     def rgb(self, v: int) -> np.ndarray:
@@ -44,7 +46,13 @@ class TestScene:
     def depth_mm(self, v: int) -> np.ndarray:
         if v not in self._depth:
             view = self.views[v]
-            self._depth[v] = bop_io.read_depth_png(bop_io.depth_path(self.dir, view.im_id), view.depth_scale)
+            if self.ideal_depth:
+                path = bop_io.depth_gt_path(self.dir, view.im_id)
+                if not path.is_file():
+                    raise BinsightError("validate.depth: ideal needs the renderer's depth (depth_gt/)", file=path)
+                self._depth[v] = bop_io.read_exr(path).astype(np.float32)
+            else:
+                self._depth[v] = bop_io.read_depth_png(bop_io.depth_path(self.dir, view.im_id), view.depth_scale)
         return self._depth[v]
 
     def mask_visib(self, v: int, gt: int) -> np.ndarray:
@@ -69,7 +77,7 @@ def scene_dirs(data: Path, split: str, max_scenes: int = 0) -> list[Path]:
     return dirs[:max_scenes] if max_scenes else dirs
 
 
-def load_scene(scene_dir: Path, n_views: int = 0) -> TestScene:
+def load_scene(scene_dir: Path, n_views: int = 0, ideal_depth: bool = False) -> TestScene:
     cams = bop_io.read_scene_camera(scene_dir / "scene_camera.json")
     gt = bop_io.read_scene_gt(scene_dir / "scene_gt.json")
     info = bop_io.read_scene_gt_info(scene_dir / "scene_gt_info.json")
@@ -101,6 +109,8 @@ def load_scene(scene_dir: Path, n_views: int = 0) -> TestScene:
     scene = TestScene(
         scene_id=int(scene_dir.name), dir=scene_dir, width=w, height=h, views=views,
         obj_ids=np.array([p["obj_id"] for p in first], dtype=int), R_m2w=R, t_m2w=t, visib=visib, px_visib=px,
+        ideal_depth=ideal_depth,
     )
-    scene._depth[0] = depth0
+    if not ideal_depth:
+        scene._depth[0] = depth0
     return scene

@@ -141,6 +141,11 @@ def validate(cfg: Config, data: str | Path, run: str | Path | None, out: str | P
         keypoints = np.asarray(predictor.card["keypoints_mm"], float)
     obj = load_object(data, obj_id, keypoints, vc.error)
     dirs = scene_dirs(data, split, vc.max_scenes)
+    if vc.depth == "ideal":
+        for sd in dirs:
+            if not (sd / "depth_gt").is_dir():
+                raise BinsightError("validate.depth: ideal needs the renderer's depth (depth_gt/)",
+                                    file=sd / "depth_gt")
     out.mkdir(parents=True, exist_ok=True)
     params = fusion_params(vc.fusion)
     surface = Surface.of(obj.mesh, vc.recrop.surface_points)
@@ -157,7 +162,7 @@ def validate(cfg: Config, data: str | Path, run: str | Path | None, out: str | P
     scenes: list[SceneOutcome] = []
     n_objects = 0
     for sd in tqdm(dirs, desc=f"validate {split}", unit="scene"):
-        scene = load_scene(sd, n_views)
+        scene = load_scene(sd, n_views, ideal_depth=vc.depth == "ideal")
         cams = scene.cameras()
         V = len(scene.views)
         evaluated = scene.evaluated(obj_id, vc.min_visib_fract)

@@ -89,6 +89,9 @@ class DepthRefineConfig(Section):
 class ValidateConfig(Section):
     split: Literal["test", "train_pbr"] = "test"
     views: int = Field(0, ge=0, le=1024)  # views per scene used (the first V); 0 = all
+    # "ideal": every method reads the renderer's exact depth (depth_gt/) instead of the sensor's, to
+    # tell the method's error from the sensor's.
+    depth: Literal["sensor", "ideal"] = "sensor"
     max_scenes: int = Field(0, ge=0)  # 0 = all
     # Evaluated objects: visible at least this much in the majority of the chosen views (the paper:
     # less than 40% occluded in most views), i.e. the top layer.

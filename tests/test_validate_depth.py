@@ -1,0 +1,47 @@
+"""Validation's depth: the depth refinement on every method and `validate.depth: ideal`, which reads
+the renderer's exact depth so the method's error can be told from the sensor's."""
+
+from __future__ import annotations
+
+import shutil
+
+import pytest
+from synthetic_bop import make_dataset
+
+from generator.config import load_config
+from generator.errors import BinsightError
+from trainer.validate import validate
+
+
+@pytest.fixture(scope="module")
+def data(tmp_path_factory):
+    return make_dataset(tmp_path_factory.mktemp("vdepth") / "data", n_scenes=1, n_views=4, size=(320, 256),
+                        split="test", n_instances=3, seed=4)
+
+
+def oracle_summary(data, out, *sets):
+    cfg = load_config(None, ["validate.min_visib_fract=0.3", *sets])
+    return validate(cfg, data, None, out, oracle_only=True, log=lambda *a: None)["methods"]["oracle"]
+
+
+def test_ideal_depth_makes_the_oracle_exact_and_the_refinement_helps_on_noisy_depth(data, tmp_path):
+    ideal = oracle_summary(data, tmp_path / "ideal", "validate.depth=ideal")
+    sensor = oracle_summary(data, tmp_path / "sensor")
+    unrefined = oracle_summary(data, tmp_path / "unrefined", "validate.depth_refine.enabled=false")
+    assert ideal["n_gt"] > 0 and ideal["correct_detection_rate"] == 1.0
+    te_ideal, re_ideal = ideal["mean_error"]["green"]
+    assert te_ideal < 0.05 and re_ideal < 0.1
+    # The sensor-like depth (0.3 mm noise, holes): refined, the oracle stays correct and no worse.
+    assert sensor["correct_detection_rate"] == 1.0
+    assert sensor["mean_error"]["green"][0] <= unrefined["mean_error"]["green"][0] + 0.02
+
+
+def test_ideal_depth_without_depth_gt_is_refused_before_anything_is_written(data, tmp_path):
+    copy = tmp_path / "copy"
+    shutil.copytree(data, copy)
+    shutil.rmtree(copy / "test" / "000000" / "depth_gt")
+    out = tmp_path / "report"
+    with pytest.raises(BinsightError, match="depth_gt") as e:
+        oracle_summary(copy, out, "validate.depth=ideal")
+    assert "000000" in str(e.value)
+    assert not out.exists()
