@@ -368,6 +368,14 @@ mod tests {
             .collect()
     }
 
+    /// Enough iterations to converge on exact depth (the default 4 are tuned for sensor depth).
+    fn to_convergence() -> DepthRefineParams {
+        DepthRefineParams {
+            iterations: 30,
+            ..Default::default()
+        }
+    }
+
     fn off(p: &Pose) -> Pose {
         let d = axis_angle(&Vector3::new(0.3, -0.5, 0.8).normalize(), 2f64.to_radians());
         Pose::new(d * p.r, p.t + Vector3::new(1.5, -1.0, 0.8))
@@ -379,10 +387,7 @@ mod tests {
         let truth = synth::pose(0.7, Vector3::new(0.0, 0.0, 0.0));
         let cams = synth::cameras(4, Vector3::zeros());
         let depths: Vec<Vec<f32>> = cams.iter().map(|c| depth_of(&mesh, c, &[truth])).collect();
-        let p = DepthRefineParams {
-            iterations: 30,
-            ..Default::default()
-        };
+        let p = to_convergence();
         let r = &refine_depth(&mesh, &views(&cams, &depths), &[off(&truth)], &p).unwrap()[0];
         assert!(r.success, "{r:?}");
         assert!((r.pose.t - truth.t).norm() < 0.02, "{r:?}");
@@ -414,10 +419,7 @@ mod tests {
                 d
             })
             .collect();
-        let p = DepthRefineParams {
-            iterations: 30,
-            ..Default::default()
-        };
+        let p = to_convergence();
         let r = &refine_depth(&mesh, &views(&cams, &depths), &[off(&truth)], &p).unwrap()[0];
         assert!(r.success);
         assert!((r.pose.t - truth.t).norm() < 0.05, "{r:?}");
@@ -439,10 +441,7 @@ mod tests {
             .iter()
             .map(|c| depth_of(&mesh, c, &[lower, upper]))
             .collect();
-        let p = DepthRefineParams {
-            iterations: 30,
-            ..Default::default()
-        };
+        let p = to_convergence();
         let r = refine_depth(&mesh, &views(&cams, &depths), &[off(&lower), upper], &p).unwrap();
         assert!((r[0].pose.t - lower.t).norm() < 0.05, "{:?}", r[0]);
         assert!((r[1].pose.t - upper.t).norm() < 0.02, "{:?}", r[1]);
