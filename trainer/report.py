@@ -148,7 +148,9 @@ padding:4px 8px;text-align:left}}img{{max-width:100%}}</style></head><body>
 <h1>binsight validation: object {summary['obj_id']}</h1>
 <p>{summary['scenes']} {html.escape(split)} scenes, views per scene: {summary['views']}, {summary['evaluated_objects']}
 evaluated objects (visible &ge; the threshold in most views). Error: {summary['error'].upper()}; correct below 0.1 x
-diameter ({summary['diameter_mm']:.1f} mm). Single-view is scored per view on the objects that view sees.</p>
+diameter ({summary['diameter_mm']:.1f} mm). Single-view is scored per view on the objects that view sees.
+Depth: {"the renderer's exact depth (validate.depth: ideal)" if summary['depth'] == 'ideal' else 'the sensor'}; every
+method {'ends with' if summary['depth_refine'] else 'without'} the depth refinement.</p>
 <table><tr><th></th>{''.join(f'<th>{LABELS[m]}</th>' for m in ms)}</tr>{''.join(rows)}</table>
 <p>green: correct; yellow: closest estimate within the coarse threshold; red: wrong or missed. Errors are the mean
 translation and rotation errors (symmetry-aware) of each class.</p>

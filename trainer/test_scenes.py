@@ -24,6 +24,9 @@ class View:
         return {"cam_K": self.K, "cam_R_w2c": self.R_w2c, "cam_t_w2c": self.t_w2c, "width": width, "height": height}
 
 
+IDEAL_DEPTH_MISSING = "validate.depth: ideal needs the renderer's depth (depth_gt/)"
+
+
 @dataclass
 class TestScene:
     scene_id: int
@@ -49,7 +52,7 @@ class TestScene:
             if self.ideal_depth:
                 path = bop_io.depth_gt_path(self.dir, view.im_id)
                 if not path.is_file():
-                    raise BinsightError("validate.depth: ideal needs the renderer's depth (depth_gt/)", file=path)
+                    raise BinsightError(IDEAL_DEPTH_MISSING, file=path)
                 self._depth[v] = bop_io.read_exr(path).astype(np.float32)
             else:
                 self._depth[v] = bop_io.read_depth_png(bop_io.depth_path(self.dir, view.im_id), view.depth_scale)

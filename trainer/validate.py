@@ -33,7 +33,7 @@ from trainer.fusion_methods import (
 )
 from trainer.oracle import oracle_detections
 from trainer.recrop import Surface, recrop_boxes, refine, suppress_duplicates
-from trainer.test_scenes import load_scene, scene_dirs
+from trainer.test_scenes import IDEAL_DEPTH_MISSING, load_scene, scene_dirs
 from trainer.twins import near_symmetry_twins
 
 METHODS = ("single_view", "pose_fusion", "ours", "oracle")
@@ -144,8 +144,7 @@ def validate(cfg: Config, data: str | Path, run: str | Path | None, out: str | P
     if vc.depth == "ideal":
         for sd in dirs:
             if not (sd / "depth_gt").is_dir():
-                raise BinsightError("validate.depth: ideal needs the renderer's depth (depth_gt/)",
-                                    file=sd / "depth_gt")
+                raise BinsightError(IDEAL_DEPTH_MISSING, file=sd / "depth_gt")
     out.mkdir(parents=True, exist_ok=True)
     params = fusion_params(vc.fusion)
     surface = Surface.of(obj.mesh, vc.recrop.surface_points)
@@ -241,6 +240,8 @@ def validate(cfg: Config, data: str | Path, run: str | Path | None, out: str | P
         "split": split,
         "scenes": len(dirs),
         "views": n_views or "all",
+        "depth": vc.depth,
+        "depth_refine": vc.depth_refine.enabled,
         "evaluated_objects": n_objects,
         "methods": {m: tallies[m].summary() for m in methods},
         "views_curve": {str(n): t.summary()["correct_detection_rate"] for n, t in sorted(curve.items())},
