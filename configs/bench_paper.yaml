@@ -3,8 +3,8 @@
 # 2-core CPU (session 5: data 22.7 min, training 45.5, validation 0.9); the paper used 500 training
 # scenes and a GPU, so raise demo.train_scenes and the epochs when there is time, into a fresh --out
 # (an interrupted run resumes; a run with another config is refused rather than mixed).
-# Session 8 fine-tuned this preset's network on 56 training scenes with `binsight train --init`
-# (two rounds of 20 keypoint epochs, ~40 min each): README, "The paper-like benchmark".
+# Sessions 8 and 9 fine-tuned this preset's network on 56, then 84 training scenes with `binsight
+# train --init` (three rounds, ~40 min each): README, "The paper-like benchmark".
 generate:
   part: bracket
   stereo: {keep_ir: true}   # so bench/bench_stereo.py can re-match the test scenes with other settings
