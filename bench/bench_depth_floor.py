@@ -24,7 +24,7 @@ import numpy as np
 import rust_core
 from generator import bop_io
 from generator.config import load_config
-from trainer.fusion_methods import fusion_params
+from trainer.fusion_methods import depth_refine_params, fusion_params
 from trainer.test_scenes import load_scene, scene_dirs
 from trainer.validate import load_object
 
@@ -51,9 +51,7 @@ def main() -> int:
         "sensor depth": lambda sc, v: sc.depth_mm(v),
         "ideal depth": lambda sc, v: bop_io.read_exr(bop_io.depth_gt_path(sc.dir, sc.views[v].im_id)),
     }
-    dr = vc.depth_refine
-    refine = {"iterations": dr.iterations, "tau_start": dr.tau_start_mm, "tau_end": dr.tau_end_mm,
-              "shrink": dr.shrink, "kernel_scale": dr.kernel_scale, "min_pixels": dr.min_pixels}
+    refine = depth_refine_params(vc.depth_refine)
     mesh = (np.asarray(obj.mesh.vertices), np.asarray(obj.mesh.faces))
     steps = ("cloud ICP", "depth refinement")
     rows: dict[tuple[str, str], list[tuple[float, float]]] = {(s, d): [] for s in steps for d in sources}

@@ -92,6 +92,12 @@ def pose_fusion(per_view: dict[int, list[Estimate]], diameter: float, radius_fra
     return clusters
 
 
+def depth_refine_params(cfg: DepthRefineConfig) -> dict:
+    """rust_core.refine_depth's keyword arguments from `validate.depth_refine`."""
+    return {"iterations": cfg.iterations, "tau_start": cfg.tau_start_mm, "tau_end": cfg.tau_end_mm,
+            "shrink": cfg.shrink, "kernel_scale": cfg.kernel_scale, "min_pixels": cfg.min_pixels}
+
+
 def depth_refined(estimates: list[Estimate], cameras: list[dict], depths: list[np.ndarray], mesh_vertices: np.ndarray,
                   mesh_faces: np.ndarray, cfg: DepthRefineConfig) -> list[Estimate]:
     """Each pose refined against the sensor depth of `cameras` (rust_core.refine_depth); a pose the
@@ -99,9 +105,7 @@ def depth_refined(estimates: list[Estimate], cameras: list[dict], depths: list[n
     if not cfg.enabled or not estimates:
         return estimates
     views = [{**cam, "depth": d} for cam, d in zip(cameras, depths, strict=True)]
-    out = rust_core.refine_depth(
-        views, mesh_vertices, mesh_faces, [(e.R, e.t) for e in estimates], iterations=cfg.iterations,
-        tau_start=cfg.tau_start_mm, tau_end=cfg.tau_end_mm, shrink=cfg.shrink, kernel_scale=cfg.kernel_scale,
-        min_pixels=cfg.min_pixels)
+    out = rust_core.refine_depth(views, mesh_vertices, mesh_faces, [(e.R, e.t) for e in estimates],
+                                 **depth_refine_params(cfg))
     return [replace(e, R=np.asarray(r["R"]), t=np.asarray(r["t"])) if r["success"] else e
             for e, r in zip(estimates, out, strict=True)]
