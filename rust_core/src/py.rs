@@ -77,6 +77,40 @@ pub(crate) fn np_vec3<'py>(py: Python<'py>, v: &Vector3<f64>) -> Bound<'py, PyAn
     PyArray1::from_vec(py, vec![v.x, v.y, v.z]).into_any()
 }
 
+/// A triangle mesh from (N, 3) vertices and (M, 3) non-negative integer face indices (any numeric
+/// dtype); `ctx` names it in errors. Index range is checked by the consumer.
+pub(crate) type MeshArrays = (Vec<[f64; 3]>, Vec<[usize; 3]>);
+
+pub(crate) fn mesh_arrays(
+    v: &Bound<'_, PyAny>,
+    f: &Bound<'_, PyAny>,
+    ctx: &str,
+) -> PyResult<MeshArrays> {
+    let (vd, vs) = f64_array(v, &format!("{ctx}.vertices"))?;
+    let (fd, fs) = f64_array(f, &format!("{ctx}.faces"))?;
+    if vs.len() != 2 || vs[1] != 3 || fs.len() != 2 || fs[1] != 3 {
+        return Err(PyValueError::new_err(format!(
+            "{ctx}: expected vertices (N, 3) and faces (M, 3), got {vs:?} and {fs:?}"
+        )));
+    }
+    if !vd.iter().all(|x| x.is_finite()) {
+        return Err(PyValueError::new_err(format!(
+            "{ctx}.vertices: non-finite value"
+        )));
+    }
+    if fd.iter().any(|x| *x < 0.0 || x.fract() != 0.0) {
+        return Err(PyValueError::new_err(format!(
+            "{ctx}.faces: indices must be non-negative integers"
+        )));
+    }
+    Ok((
+        vd.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect(),
+        fd.chunks_exact(3)
+            .map(|c| [c[0] as usize, c[1] as usize, c[2] as usize])
+            .collect(),
+    ))
+}
+
 fn item<'py>(d: &Bound<'py, PyDict>, key: &str, ctx: &str) -> PyResult<Bound<'py, PyAny>> {
     d.get_item(key)?
         .ok_or_else(|| PyValueError::new_err(format!("{ctx}: missing key '{key}'")))
@@ -414,24 +448,9 @@ fn rasterize<'py>(
         let item = item?;
         let v = item.get_item(0)?;
         let f = item.get_item(1)?;
-        let (vd, vs) = f64_array(&v, &format!("instances[{n}].vertices"))?;
-        let (fd, fs) = f64_array(&f, &format!("instances[{n}].faces"))?;
-        if vs.len() != 2 || vs[1] != 3 || fs.len() != 2 || fs[1] != 3 {
-            return Err(PyValueError::new_err(format!(
-                "instances[{n}]: expected vertices (N, 3) and faces (M, 3), got {vs:?} and {fs:?}"
-            )));
-        }
-        if fd.iter().any(|x| *x < 0.0 || x.fract() != 0.0) {
-            return Err(PyValueError::new_err(format!(
-                "instances[{n}].faces: indices must be non-negative integers"
-            )));
-        }
-        verts.push(vd.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect());
-        faces.push(
-            fd.chunks_exact(3)
-                .map(|c| [c[0] as usize, c[1] as usize, c[2] as usize])
-                .collect(),
-        );
+        let (vv, ff) = mesh_arrays(&v, &f, &format!("instances[{n}]"))?;
+        verts.push(vv);
+        faces.push(ff);
     }
     let inst: Vec<raster::Instance> = verts
         .iter()

@@ -10,7 +10,7 @@ use crate::geom::{check_pose, points3, Pose};
 use crate::icp::{self, IcpParams, IcpResult};
 use crate::metrics::{self, ErrorType};
 use crate::pipeline::{self, PipelineParams};
-use crate::py::{f64_array, mat3, np_mat3, np_vec3, to_py, vec3};
+use crate::py::{f64_array, mat3, mesh_arrays, np_mat3, np_vec3, to_py, vec3};
 use crate::ransac::{self, Hypothesis, RansacParams};
 use crate::score::{self, Sample, ScoreWeights};
 use nalgebra::{Matrix3, Matrix4, Vector3};
@@ -953,19 +953,8 @@ fn refine_depth<'py>(
     poses: &Bound<'py, PyAny>,
     kwargs: Option<&Bound<'py, PyDict>>,
 ) -> PyResult<Bound<'py, PyList>> {
-    let (vd, _) = shaped(vertices, "vertices", &[None, Some(3)])?;
-    finite(&vd, "vertices")?;
-    let (fd, _) = shaped(faces, "faces", &[None, Some(3)])?;
-    if fd.iter().any(|x| *x < 0.0 || x.fract() != 0.0) {
-        return Err(err("faces: indices must be non-negative integers"));
-    }
-    let mesh = depth_refine::Mesh::new(
-        vd.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect(),
-        fd.chunks_exact(3)
-            .map(|c| [c[0] as usize, c[1] as usize, c[2] as usize])
-            .collect(),
-    )
-    .map_err(to_py)?;
+    let (vv, ff) = mesh_arrays(vertices, faces, "mesh")?;
+    let mesh = depth_refine::Mesh::new(vv, ff).map_err(to_py)?;
     let mut cams = Vec::new();
     let mut depths: Vec<(Vec<f32>, usize, usize)> = Vec::new();
     for (i, v) in views.try_iter()?.enumerate() {
