@@ -169,12 +169,17 @@ def refine_depth(
     **params: Any,
 ) -> list[dict[str, Any]]:
     """Polishes each (R, t) model-to-world pose against the views' sensor depth along the camera rays
-    (projective point-to-plane ICP on the mesh rendered at the pose). views: dicts with cam_K,
-    cam_R_w2c, cam_t_w2c and "depth" (H, W) in mm, 0 = none. params: iterations=4, tau_start=5.0,
-    tau_end=2.0 (mm band of measured vs rendered depth, shrinking by shrink=0.5 per iteration),
-    kernel_scale=1.0 (Tukey scale, of the band), min_pixels=50 (fewer: the pose is left as it was),
-    eps_rotation=1e-5, eps_translation=1e-3. One dict per pose: {"R", "t", "success", "pixels",
-    "rmse", "iterations"}."""
+    (projective point-to-plane ICP on the mesh rendered at the pose) and, with edge_weight > 0,
+    its rendered outline against the nearest edge of each view's grey image. views: dicts with cam_K,
+    cam_R_w2c, cam_t_w2c, "depth" (H, W) in mm, 0 = none, and optionally "gray" (H, W) grey levels.
+    params: iterations=4, tau_start=5.0, tau_end=2.0 (mm band of measured vs rendered depth,
+    shrinking by shrink=0.5 per iteration), kernel_scale=1.0 (Tukey scale, of the band),
+    min_pixels=50 (fewer: the pose is left as it was), eps_rotation=1e-5, eps_translation=1e-3;
+    the silhouette term: edge_weight=0.0 (per contour pixel, px against mm of depth), edge_reach_px=4
+    (search along the contour's normal), edge_kernel_px=1.5 (Tukey scale at tau_end, wider by
+    tau / tau_end before), edge_min_gradient=3.0, edge_occlusion_mm=5.0 (a contour with measured
+    depth this much nearer is hidden), edge_sigma_px=1.0 (blur before the gradient). One dict per
+    pose: {"R", "t", "success", "pixels", "rmse", "edges", "iterations"}."""
 
 def confidence(
     uncertainty: _Array,

@@ -1,13 +1,13 @@
 """How accurate can ICP be on a dataset's depth? The geometry's floor under any network.
 
-    .venv/bin/python bench/bench_depth_floor.py --data out/bench_paper/bracket/data [--scenes 4]
+    .venv/bin/python bench/bench_depth_floor.py --data out/bench_paper/bracket/data [--scenes 4] [--set k=v]
 
 For every evaluated object of the test scenes (the validation's rule), starting *at the true pose*,
 on the sensor depth (depth/) and on the ideal depth (depth_gt/):
 - "cloud ICP": the cloud of its ground-truth visible-mask pixels in all views, aligned by the
   pipeline's ICP;
 - "depth refinement": the validation's last step (rust_core.refine_depth, validate.depth_refine)
-  on all views' depth.
+  on all views' depth and, unless `--set validate.depth_refine.edge_weight=0`, their RGB edges.
 Where each ends is the error that perfect detections, masks and keypoints would still get from that
 step on that sensor: the mean translation / rotation error of correct detections (issue 7's 0.5 mm
 / 2 deg) is bounded by it, whatever the network.
@@ -24,7 +24,7 @@ import numpy as np
 import rust_core
 from generator import bop_io
 from generator.config import load_config
-from trainer.fusion_methods import depth_refine_params, fusion_params
+from trainer.fusion_methods import depth_refine_params, fusion_params, refine_views
 from trainer.test_scenes import load_scene, scene_dirs
 from trainer.validate import load_object
 
@@ -42,8 +42,9 @@ def main() -> int:
     ap.add_argument("--data", required=True)
     ap.add_argument("--config", default=None)
     ap.add_argument("--scenes", type=int, default=0, help="0 = all test scenes")
+    ap.add_argument("--set", dest="sets", action="append", default=[], help="config override, k=v")
     args = ap.parse_args()
-    vc = load_config(args.config, []).validation
+    vc = load_config(args.config, args.sets).validation
     obj = load_object(Path(args.data), 1, None, vc.error)
     f = fusion_params(vc.fusion)
     icp = {k: f[k] for k in ("max_corr_dist", "max_points", "coarse_points")}
@@ -60,7 +61,8 @@ def main() -> int:
         evaluated = np.flatnonzero(sc.evaluated(obj.obj_id, vc.min_visib_fract))
         truths = [(sc.R_m2w[g], sc.t_m2w[g]) for g in evaluated]
         for name, depth_of in sources.items():
-            views = [{**cam, "depth": depth_of(sc, v)} for v, cam in enumerate(sc.cameras())]
+            views = refine_views(sc.cameras(), [depth_of(sc, v) for v in range(len(sc.views))],
+                                 [sc.rgb(v) for v in range(len(sc.views))])
             refined = rust_core.refine_depth(views, *mesh, truths, **refine)
             for g, ref in zip(evaluated, refined, strict=True):
                 ends = {"depth refinement": (ref["R"], ref["t"])}

@@ -438,3 +438,28 @@ def test_refine_depth_leaves_a_pose_without_depth_and_names_bad_input():
         rust_core.refine_depth(empty, V, F + len(V), [(R0, t0)])
     with pytest.raises(ValueError, match=r"poses\[0\]"):
         rust_core.refine_depth(empty, V, F, [(R0, t0 * np.nan)])
+
+
+def test_refine_depth_silhouette_term_fixes_a_sideways_offset_depth_cannot_see():
+    # A 60 x 40 x 4 mm plate seen from straight above: its depth is the same wherever it lies
+    # sideways, so only the outline in the grey image (noisy, as rendered) can bring it back.
+    import trimesh
+
+    plate = trimesh.creation.box((60, 40, 4))
+    V, F = np.asarray(plate.vertices), np.asarray(plate.faces)
+    cam = {"cam_K": np.array([[600.0, 0, 320], [0, 600, 240], [0, 0, 1]]),
+           "cam_R_w2c": np.diag([1.0, -1.0, -1.0]), "cam_t_w2c": np.array([0.0, 0.0, 600.0])}
+    Rg, tg = rot([0, 0, 1], 0.3), np.zeros(3)
+    (view,) = rendered_views(V, F, [cam], Rg, tg, 0.3, 0.0, seed=5)
+    rng = np.random.default_rng(6)
+    gray = np.where(view["depth"] > 0, 180.0, 60.0) + rng.normal(0, 3, view["depth"].shape)
+    start = [(Rg, tg + np.array([1.2, -0.9, 0.0]))]
+    (depth_only,) = rust_core.refine_depth([view], V, F, start, iterations=10)
+    assert np.linalg.norm(depth_only["t"] - tg) > 1.0
+    (r,) = rust_core.refine_depth([{**view, "gray": gray}], V, F, start, iterations=10, edge_weight=4.0)
+    assert r["success"] and r["edges"] > 150
+    assert np.linalg.norm(r["t"] - tg) < 0.15 and rot_err_deg(r["R"], Rg) < 0.3
+    with pytest.raises(ValueError, match=r"views\[0\]\.gray: shape"):
+        rust_core.refine_depth([{**view, "gray": gray[:10]}], V, F, start, edge_weight=4.0)
+    with pytest.raises(ValueError, match="edge_weight"):
+        rust_core.refine_depth([view], V, F, start, edge_weight=-1.0)

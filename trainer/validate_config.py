@@ -67,10 +67,14 @@ class DepthRefineConfig(Section):
     depth of the views the method uses, along the camera rays. Chosen on the 6 tuning scenes (seed
     1000, bench preset, session-8 network, 80 correct objects; session 9): mean error of the correct
     detections 1.68 mm / 4.31 deg -> 1.17 / 3.05 (median 1.38 / 3.10 -> 0.65 / 1.51), none lost;
-    6 or 10 iterations or a 0.5 Tukey scale end no better on average, and some lose a detection."""
+    6 or 10 iterations or a 0.5 Tukey scale end no better on average, and some lose a detection.
+    The silhouette term and 10 iterations (session 10) were chosen from the true pose and from
+    2 mm / 3 deg off it on 6 training scenes of the bench preset (93 objects): depth only, 4
+    iterations 0.52 mm / 1.23 deg and 1.09 / 1.92 from the offsets; with edges, 10 iterations 0.25 /
+    0.72 and 0.60 / 1.43 (median 0.27 / 0.86); edge_weight 2 or 8 within 0.03 mm of 4."""
 
     enabled: bool = True
-    iterations: int = Field(4, ge=1, le=100)
+    iterations: int = Field(10, ge=1, le=100)
     tau_start_mm: float = Field(5.0, gt=0, le=100)
     tau_end_mm: float = Field(2.0, gt=0, le=100)
     shrink: float = Field(0.5, gt=0, le=1)
@@ -78,6 +82,17 @@ class DepthRefineConfig(Section):
     # Fewer pixels within the band over all views: the pose stays as the method left it (a part seen
     # edge-on, or whose depth is mostly missing, is not pulled by a few hundred pixels).
     min_pixels: int = Field(1000, ge=6)
+    # The silhouette term (session 10): every rendered contour pixel is also pulled onto the nearest
+    # edge of the view's grey image along the contour's normal, weighted like `edge_weight` mm of
+    # depth residual per px. Depth fixes the part along the rays, the outline across them, where the
+    # stereo depth (9 px blocks) is blurred over the thin part's edges. 0 = depth only.
+    edge_weight: float = Field(4.0, ge=0, le=1000)
+    edge_reach_px: float = Field(4.0, gt=0, le=50)  # search range along the normal
+    # Tukey scale of the edge offsets at the last band; wider by tau / tau_end before (coarse to fine).
+    edge_kernel_px: float = Field(1.5, gt=0, le=50)
+    edge_min_gradient: float = Field(3.0, ge=0, le=255)  # grey levels per px that make an edge
+    edge_occlusion_mm: float = Field(5.0, gt=0, le=1000)  # nearer measured depth by it: hidden contour
+    edge_sigma_px: float = Field(1.0, ge=0, le=10)  # blur before the gradient
 
     @model_validator(mode="after")
     def _band(self) -> DepthRefineConfig:

@@ -8,24 +8,34 @@
 //! used only while the two depths agree within `tau`, and pulls along the rendered face's normal
 //! (Tukey-weighted). `tau` shrinks from `tau_start` to `tau_end`. A part lying on or under another
 //! needs no occlusion model: where the other is seen, the measured depth is outside the band.
+//!
+//! With a grey image per view and `edge_weight` > 0, the rendered outline is pulled too: each
+//! contour pixel of the rendered part (not hidden by a nearer measured surface) against the
+//! nearest image edge along the contour's normal (`edges::Gradient::nearest_edge`), a Tukey-
+//! weighted offset in pixels, one Gauss-Newton system with the depth residuals. Depth fixes the
+//! part along the rays; the outline fixes it across them, where stereo blurred over its blocks is
+//! weakest (session 10: from the true pose on sensor depth, 0.52 mm / 1.23 deg -> 0.25 / 0.72).
 //! Tried and left out (session 9, tuning scenes): occlusion by the scene's other estimates (no
 //! better, and a wrong estimate overlapping a correct one blanked it out); dropping pixels within
 //! 1-3 px of the rendered silhouette or depth steps (worse: the thin side faces, only a few pixels
 //! wide, are what fixes the part sideways).
 
 use crate::camera::Camera;
+use crate::edges::Gradient;
 use crate::error::{CoreError, Result};
 use crate::geom::{check_pose, exp_so3, Pose};
 use crate::raster::{self, Instance};
 use nalgebra::{Matrix3, Matrix6, Vector3, Vector6};
 use rayon::prelude::*;
 
-/// One view: its camera and its sensor depth (planar z, mm, row-major, 0 = no measurement).
+/// One view: its camera, its sensor depth (planar z, mm, row-major, 0 = no measurement) and,
+/// for the silhouette term, its grey image (same size, any scale of grey levels).
 pub struct DepthView<'a> {
     pub cam: &'a Camera,
     pub width: usize,
     pub height: usize,
     pub depth: &'a [f32],
+    pub gray: Option<&'a [f32]>,
 }
 
 /// A triangle mesh in the model frame with its face normals.
@@ -78,6 +88,19 @@ pub struct DepthRefineParams {
     /// Converged when the update is below these (rad, mm) once the band has reached `tau_end`.
     pub eps_rotation: f64,
     pub eps_translation: f64,
+    /// The silhouette term's weight per contour pixel (a pixel of edge offset against a mm of
+    /// depth residual); 0 = depth only.
+    pub edge_weight: f64,
+    /// How far (px) along the silhouette's normal the image edge is searched for.
+    pub edge_reach_px: f64,
+    /// Tukey scale of the edge offsets (px).
+    pub edge_kernel_px: f64,
+    /// The least |gradient| (grey levels per px, after the blur) that counts as an edge.
+    pub edge_min_gradient: f64,
+    /// A contour pixel with measured depth this much nearer within 2 px is hidden by another part.
+    pub edge_occlusion_mm: f64,
+    /// Gaussian blur of the grey image before its gradient (px).
+    pub edge_sigma_px: f64,
 }
 
 impl Default for DepthRefineParams {
@@ -91,6 +114,12 @@ impl Default for DepthRefineParams {
             min_pixels: 50,
             eps_rotation: 1e-5,
             eps_translation: 1e-3,
+            edge_weight: 0.0,
+            edge_reach_px: 4.0,
+            edge_kernel_px: 1.5,
+            edge_min_gradient: 3.0,
+            edge_occlusion_mm: 5.0,
+            edge_sigma_px: 1.0,
         }
     }
 }
@@ -107,6 +136,18 @@ impl DepthRefineParams {
         pos(self.tau_start, "tau_start")?;
         pos(self.tau_end, "tau_end")?;
         pos(self.kernel_scale, "kernel_scale")?;
+        pos(self.edge_reach_px, "edge_reach_px")?;
+        pos(self.edge_kernel_px, "edge_kernel_px")?;
+        pos(self.edge_occlusion_mm, "edge_occlusion_mm")?;
+        for (v, name) in [
+            (self.edge_weight, "edge_weight"),
+            (self.edge_min_gradient, "edge_min_gradient"),
+            (self.edge_sigma_px, "edge_sigma_px"),
+        ] {
+            if !(v >= 0.0 && v.is_finite()) {
+                return Err(CoreError::input(name, "must be a finite number >= 0"));
+            }
+        }
         if self.tau_end > self.tau_start {
             return Err(CoreError::input("tau_end", "must be <= tau_start"));
         }
@@ -128,6 +169,8 @@ pub struct Refined {
     /// Pixels with non-zero weight in the last iteration, and their weighted RMS residual (mm).
     pub pixels: usize,
     pub rmse: f64,
+    /// Contour pixels of the silhouette term with non-zero weight in the last iteration.
+    pub edges: usize,
     pub iterations: usize,
 }
 
@@ -138,17 +181,38 @@ fn placed(mesh: &Mesh, pose_c: &Pose) -> Vec<[f64; 3]> {
         .collect()
 }
 
-/// Normal equations of one view at `pose`: (JᵀWJ, JᵀWr, Σwr², pixels used).
+/// Gauss-Newton normal equations summed over views, with what the last iteration reports.
+#[derive(Default)]
+struct Normal {
+    a: Matrix6<f64>,
+    b: Vector6<f64>,
+    sse: f64,
+    pixels: usize,
+    edges: usize,
+}
+
+impl Normal {
+    fn add(&mut self, jac: Vector6<f64>, res: f64, w: f64) {
+        self.a += w * jac * jac.transpose();
+        self.b += w * res * jac;
+    }
+}
+
+fn tukey(u: f64) -> Option<f64> {
+    (u.abs() < 1.0).then(|| (1.0 - u * u).powi(2))
+}
+
+/// Adds one view's depth residuals at `pose` and, with a gradient, its silhouette residuals.
 fn accumulate(
     mesh: &Mesh,
     view: &DepthView,
+    grad: Option<&Gradient>,
     pose: &Pose,
     tau: f64,
-    c: f64,
-) -> (Matrix6<f64>, Vector6<f64>, f64, usize) {
-    let mut a = Matrix6::zeros();
-    let mut b = Vector6::zeros();
-    let (mut sse, mut n) = (0.0, 0usize);
+    p: &DepthRefineParams,
+    acc: &mut Normal,
+) {
+    let c = p.kernel_scale * tau;
     let pose_c = view.cam.w2c.compose(pose);
     let verts = placed(mesh, &pose_c);
     // Render only the part's bounding box: the principal point moves with the window.
@@ -161,7 +225,7 @@ fn accumulate(
                 x1 = x1.max(uv.x);
                 y1 = y1.max(uv.y);
             }
-            None => return (a, b, sse, n), // behind the camera: this view does not see it
+            None => return, // behind the camera: this view does not see it
         }
     }
     let x0 = (x0.floor() - 1.0).max(0.0) as usize;
@@ -169,7 +233,7 @@ fn accumulate(
     let x1 = ((x1.ceil() + 1.0).max(-1.0) as usize).min(view.width - 1);
     let y1 = ((y1.ceil() + 1.0).max(-1.0) as usize).min(view.height - 1);
     if x0 > x1 || y0 > y1 {
-        return (a, b, sse, n);
+        return;
     }
     let (bw, bh) = (x1 - x0 + 1, y1 - y0 + 1);
     let mut k = view.cam.k;
@@ -202,51 +266,139 @@ fn accumulate(
             let m = c2w.apply(&view.cam.backproject_cam(gx as f64, gy as f64, z));
             let nrm = pose.r * mesh.normals[f as usize];
             let res = nrm.dot(&(s - m));
-            let u = res / c;
-            if u.abs() >= 1.0 {
-                continue;
-            }
-            let w = (1.0 - u * u).powi(2);
+            let Some(w) = tukey(res / c) else { continue };
             let jr = (m - pose.t).cross(&nrm);
-            let jac = Vector6::new(jr.x, jr.y, jr.z, nrm.x, nrm.y, nrm.z);
-            a += w * jac * jac.transpose();
-            b += w * res * jac;
-            sse += w * res * res;
-            n += 1;
+            acc.add(Vector6::new(jr.x, jr.y, jr.z, nrm.x, nrm.y, nrm.z), res, w);
+            acc.sse += w * res * res;
+            acc.pixels += 1;
         }
     }
-    (a, b, sse, n)
+    let Some(grad) = grad else { return };
+    // The silhouette term: each rendered contour pixel against the nearest image edge along the
+    // contour's normal. Depth fixes the part along the rays; the outline fixes it across them,
+    // where the stereo depth, blurred over its 9 px blocks at the part's edges, is weakest.
+    let inside = |x: i64, y: i64| {
+        x >= 0
+            && y >= 0
+            && (x as usize) < bw
+            && (y as usize) < bh
+            && r.index[y as usize * bw + x as usize] >= 0
+    };
+    let (fx, fy) = (view.cam.k[(0, 0)], view.cam.k[(1, 1)]);
+    let r_c2w = c2w.r;
+    // Coarse to fine with the depth band: wide while the pose may still be a few px off.
+    let edge_c = p.edge_kernel_px * tau / p.tau_end;
+    let reach = p.edge_reach_px.max(edge_c);
+    for yy in 0..bh as i64 {
+        for xx in 0..bw as i64 {
+            if !inside(xx, yy) {
+                continue;
+            }
+            // Outward normal from the background among the 8 neighbours.
+            let (mut nx, mut ny, mut edge) = (0.0, 0.0, false);
+            for (dx, dy) in [
+                (-1, -1),
+                (0, -1),
+                (1, -1),
+                (-1, 0),
+                (1, 0),
+                (-1, 1),
+                (0, 1),
+                (1, 1),
+            ] {
+                if !inside(xx + dx, yy + dy) {
+                    nx += dx as f64;
+                    ny += dy as f64;
+                    edge |= dx == 0 || dy == 0;
+                }
+            }
+            let len = (nx * nx + ny * ny).sqrt();
+            if !edge || len < 1e-9 {
+                continue;
+            }
+            let (nx, ny) = (nx / len, ny / len);
+            let (gx, gy) = (xx as usize + x0, yy as usize + y0);
+            let z = r.depth[yy as usize * bw + xx as usize] as f64;
+            // Hidden by a nearer part: its measured depth covers the contour.
+            let mut hidden = false;
+            for oy in gy.saturating_sub(2)..(gy + 3).min(view.height) {
+                for ox in gx.saturating_sub(2)..(gx + 3).min(view.width) {
+                    let d = view.depth[oy * view.width + ox] as f64;
+                    // Against the part's own rendered depth there, the contour's elsewhere.
+                    let (lx, ly) = (ox as i64 - x0 as i64, oy as i64 - y0 as i64);
+                    let own = if inside(lx, ly) {
+                        r.depth[ly as usize * bw + lx as usize] as f64
+                    } else {
+                        z
+                    };
+                    hidden |= d > 0.0 && d < own - p.edge_occlusion_mm;
+                }
+            }
+            if hidden {
+                continue;
+            }
+            // The outline lies between this pixel's centre and its outside neighbour's: half a
+            // step out on average (a step is 1 px along an axis, up to sqrt 2 across).
+            let half = 0.5 * nx.abs().max(ny.abs());
+            let q = (gx as f64 + half * nx, gy as f64 + half * ny);
+            let Some(res) = grad.nearest_edge(q, (nx, ny), reach, p.edge_min_gradient) else {
+                continue;
+            };
+            let Some(w) = tukey(res / edge_c) else {
+                continue;
+            };
+            let xc = view.cam.backproject_cam(gx as f64, gy as f64, z);
+            // d(n . pixel)/d(camera point), then to the world frame.
+            let ac = Vector3::new(
+                nx * fx / xc.z,
+                ny * fy / xc.z,
+                -(nx * fx * xc.x + ny * fy * xc.y) / (xc.z * xc.z),
+            );
+            let aw = r_c2w * ac;
+            let m = c2w.apply(&xc);
+            let jr = (m - pose.t).cross(&aw);
+            acc.add(
+                Vector6::new(jr.x, jr.y, jr.z, aw.x, aw.y, aw.z),
+                res,
+                w * p.edge_weight,
+            );
+            acc.edges += 1;
+        }
+    }
 }
 
-fn refine_one(mesh: &Mesh, views: &[DepthView], start: &Pose, p: &DepthRefineParams) -> Refined {
+fn refine_one(
+    mesh: &Mesh,
+    views: &[DepthView],
+    grads: &[Option<Gradient>],
+    start: &Pose,
+    p: &DepthRefineParams,
+) -> Refined {
     let mut pose = *start;
     let mut tau = p.tau_start;
-    let (mut pixels, mut rmse, mut it) = (0, 0.0, 0);
+    let (mut pixels, mut edges, mut rmse, mut it) = (0, 0, 0.0, 0);
     let failed = |it| Refined {
         pose: *start,
         success: false,
         pixels: 0,
         rmse: 0.0,
+        edges: 0,
         iterations: it,
     };
     while it < p.iterations {
-        let c = p.kernel_scale * tau;
-        let (mut a, mut b, mut sse, mut n) = (Matrix6::zeros(), Vector6::zeros(), 0.0, 0usize);
-        for view in views {
-            let (va, vb, vs, vn) = accumulate(mesh, view, &pose, tau, c);
-            a += va;
-            b += vb;
-            sse += vs;
-            n += vn;
+        let mut acc = Normal::default();
+        for (view, grad) in views.iter().zip(grads) {
+            accumulate(mesh, view, grad.as_ref(), &pose, tau, p, &mut acc);
         }
         it += 1;
-        if n < p.min_pixels.max(6) {
+        if acc.pixels < p.min_pixels.max(6) {
             return failed(it);
         }
+        let a = acc.a;
         let Some(chol) = (a + Matrix6::identity() * 1e-9 * a.trace().max(1e-12)).cholesky() else {
             return failed(it);
         };
-        let xi = chol.solve(&b);
+        let xi = chol.solve(&acc.b);
         if !xi.iter().all(|v| v.is_finite()) {
             return failed(it);
         }
@@ -254,8 +406,9 @@ fn refine_one(mesh: &Mesh, views: &[DepthView], start: &Pose, p: &DepthRefinePar
         let dt = Vector3::new(xi[3], xi[4], xi[5]);
         let r: Matrix3<f64> = exp_so3(&w) * pose.r;
         pose = Pose::new(r, pose.t + dt);
-        pixels = n;
-        rmse = (sse / n as f64).sqrt();
+        pixels = acc.pixels;
+        edges = acc.edges;
+        rmse = (acc.sse / acc.pixels as f64).sqrt();
         let settled = tau <= p.tau_end;
         if settled && w.norm() < p.eps_rotation && dt.norm() < p.eps_translation {
             break;
@@ -267,11 +420,13 @@ fn refine_one(mesh: &Mesh, views: &[DepthView], start: &Pose, p: &DepthRefinePar
         success: true,
         pixels,
         rmse,
+        edges,
         iterations: it,
     }
 }
 
-/// Refines every pose of `poses` (model-to-world) against the views' depth, each on its own.
+/// Refines every pose of `poses` (model-to-world) against the views' depth (and, with
+/// `edge_weight` > 0, their grey images' edges), each on its own.
 pub fn refine_depth(
     mesh: &Mesh,
     views: &[DepthView],
@@ -291,13 +446,34 @@ pub fn refine_depth(
                 ),
             ));
         }
+        if let Some(g) = v.gray {
+            if g.len() != v.width * v.height {
+                return Err(CoreError::input(
+                    format!("views[{i}].gray"),
+                    format!(
+                        "{} values for a {}x{} depth image",
+                        g.len(),
+                        v.width,
+                        v.height
+                    ),
+                ));
+            }
+        }
     }
     for (i, q) in poses.iter().enumerate() {
         check_pose(q, &format!("poses[{i}]"))?;
     }
+    let grads: Vec<Option<Gradient>> = views
+        .par_iter()
+        .map(|v| {
+            v.gray
+                .filter(|_| p.edge_weight > 0.0)
+                .map(|g| Gradient::new(g, v.width, v.height, p.edge_sigma_px))
+        })
+        .collect();
     Ok(poses
         .par_iter()
-        .map(|start| refine_one(mesh, views, start, p))
+        .map(|start| refine_one(mesh, views, &grads, start, p))
         .collect())
 }
 
@@ -364,6 +540,7 @@ mod tests {
                 width: 640,
                 height: 480,
                 depth: d,
+                gray: None,
             })
             .collect()
     }
@@ -498,5 +675,96 @@ mod tests {
         .unwrap_err();
         assert!(e.to_string().contains("poses[0]"), "{e}");
         assert!(Mesh::new(vec![[0.0; 3]; 3], vec![[0, 1, 5]]).is_err());
+    }
+
+    /// A 60 x 40 x 4 mm plate 600 mm under a camera looking straight down.
+    fn plate_under_a_camera() -> (Mesh, Camera) {
+        let (lo, hi) = ([-30.0, -20.0, -2.0], [30.0, 20.0, 2.0]);
+        let v: Vec<[f64; 3]> = (0..8)
+            .map(|i| {
+                [
+                    if i & 1 == 0 { lo[0] } else { hi[0] },
+                    if i & 2 == 0 { lo[1] } else { hi[1] },
+                    if i & 4 == 0 { lo[2] } else { hi[2] },
+                ]
+            })
+            .collect();
+        let mut f = Vec::new();
+        for q in [
+            [0, 1, 3, 2],
+            [4, 6, 7, 5],
+            [0, 4, 5, 1],
+            [2, 3, 7, 6],
+            [0, 2, 6, 4],
+            [1, 5, 7, 3],
+        ] {
+            f.push([q[0], q[1], q[2]]);
+            f.push([q[0], q[2], q[3]]);
+        }
+        let k = Matrix3::new(600.0, 0.0, 320.0, 0.0, 600.0, 240.0, 0.0, 0.0, 1.0);
+        let r_c2w = Matrix3::from_columns(&[Vector3::x(), -Vector3::y(), -Vector3::z()]);
+        let c2w = Pose::new(r_c2w, Vector3::new(0.0, 0.0, 600.0));
+        (
+            Mesh::new(v, f).unwrap(),
+            Camera::new(k, c2w.inverse(), Some((640, 480))).unwrap(),
+        )
+    }
+
+    #[test]
+    fn the_outline_fixes_a_sideways_offset_that_depth_cannot_see() {
+        // Seen from straight above, the plate's depth is the same wherever it lies sideways: only
+        // the silhouette term can bring it back.
+        let (mesh, cam) = plate_under_a_camera();
+        let truth = Pose::new(axis_angle(&Vector3::z(), 0.3), Vector3::new(0.0, 0.0, 0.0));
+        let depth = depth_of(&mesh, &cam, &[truth]);
+        let gray: Vec<f32> = depth
+            .iter()
+            .map(|&d| if d > 0.0 { 200.0 } else { 50.0 })
+            .collect();
+        let view = [DepthView {
+            cam: &cam,
+            width: 640,
+            height: 480,
+            depth: &depth,
+            gray: Some(&gray),
+        }];
+        let start = Pose::new(truth.r, Vector3::new(1.2, -0.9, 0.0));
+        let depth_only = &refine_depth(&mesh, &view, &[start], &to_convergence()).unwrap()[0];
+        assert!((depth_only.pose.t - truth.t).norm() > 1.0, "{depth_only:?}");
+        let p = DepthRefineParams {
+            edge_weight: 4.0,
+            ..to_convergence()
+        };
+        let r = &refine_depth(&mesh, &view, &[start], &p).unwrap()[0];
+        assert!(r.success && r.edges > 150, "{r:?}");
+        assert!((r.pose.t - truth.t).norm() < 0.1, "{r:?}");
+        // (the grey image is the pixel-sampled mask: its stairs along the 17 deg edges cost ~0.1 deg)
+        assert!(
+            rotation_distance(&r.pose.r, &truth.r).to_degrees() < 0.2,
+            "{r:?}"
+        );
+    }
+
+    #[test]
+    fn a_grey_image_of_the_wrong_size_is_an_error_naming_it() {
+        let (mesh, cam) = plate_under_a_camera();
+        let depth = vec![0f32; 640 * 480];
+        let gray = vec![0f32; 100];
+        let view = [DepthView {
+            cam: &cam,
+            width: 640,
+            height: 480,
+            depth: &depth,
+            gray: Some(&gray),
+        }];
+        let start = [Pose::new(Matrix3::identity(), Vector3::zeros())];
+        let e = refine_depth(&mesh, &view, &start, &DepthRefineParams::default()).unwrap_err();
+        assert!(e.to_string().contains("views[0].gray"), "{e}");
+        let bad = DepthRefineParams {
+            edge_weight: -1.0,
+            ..Default::default()
+        };
+        let e = refine_depth(&mesh, &view[..0], &start, &bad).unwrap_err();
+        assert!(e.to_string().contains("edge_weight"), "{e}");
     }
 }

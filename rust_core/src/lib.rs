@@ -3,6 +3,7 @@
 pub mod bop;
 pub mod camera;
 pub mod depth_refine;
+pub mod edges;
 pub mod error;
 pub mod fusion;
 pub mod geom;

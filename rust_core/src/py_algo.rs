@@ -939,10 +939,14 @@ fn estimate_poses<'py>(
 // ------------------------------------------------------------------------------------------
 // Depth refinement
 
+/// One view's depth, width, height and optional grey image, as copied from Python.
+type ViewImages = (Vec<f32>, usize, usize, Option<Vec<f32>>);
+
 /// Polishes every pose of one scene's estimates against the views' sensor depth along the rays
-/// (rust_core::depth_refine). `views`: dicts with cam_K, cam_R_w2c, cam_t_w2c and "depth" (H, W)
-/// in mm (0 = none); `vertices` (N, 3) / `faces` (M, 3): the model mesh; `poses`: (R, t)
-/// model-to-world pairs. One dict per pose: R, t, success, pixels, rmse, iterations.
+/// (rust_core::depth_refine) and, with edge_weight > 0, the edges of their grey images. `views`:
+/// dicts with cam_K, cam_R_w2c, cam_t_w2c, "depth" (H, W) in mm (0 = none) and optional "gray"
+/// (H, W); `vertices` (N, 3) / `faces` (M, 3): the model mesh; `poses`: (R, t) model-to-world
+/// pairs. One dict per pose: R, t, success, pixels, rmse, edges, iterations.
 #[pyfunction]
 #[pyo3(signature = (views, vertices, faces, poses, **kwargs))]
 fn refine_depth<'py>(
@@ -956,7 +960,7 @@ fn refine_depth<'py>(
     let (vv, ff) = mesh_arrays(vertices, faces, "mesh")?;
     let mesh = depth_refine::Mesh::new(vv, ff).map_err(to_py)?;
     let mut cams = Vec::new();
-    let mut depths: Vec<(Vec<f32>, usize, usize)> = Vec::new();
+    let mut depths: Vec<ViewImages> = Vec::new();
     for (i, v) in views.try_iter()?.enumerate() {
         let v = v?;
         let ctx = format!("views[{i}]");
@@ -975,7 +979,24 @@ fn refine_depth<'py>(
         if data.iter().any(|x| !x.is_finite()) {
             return Err(err(format!("{ctx}.depth: non-finite value")));
         }
-        depths.push((data.to_vec(), shape[1], shape[0]));
+        let gray = match v.get_item("gray") {
+            Ok(g) if !g.is_none() => {
+                let ga = f32_view(&g, &format!("{ctx}.gray"))?;
+                if ga.shape() != shape.as_slice() {
+                    return Err(err(format!(
+                        "{ctx}.gray: shape {:?} differs from depth's {shape:?}",
+                        ga.shape()
+                    )));
+                }
+                let gd = ga.as_slice().map_err(|e| err(format!("{ctx}.gray: {e}")))?;
+                if gd.iter().any(|x| !x.is_finite()) {
+                    return Err(err(format!("{ctx}.gray: non-finite value")));
+                }
+                Some(gd.to_vec())
+            }
+            _ => None,
+        };
+        depths.push((data.to_vec(), shape[1], shape[0], gray));
     }
     let mut ps = Vec::new();
     for (i, q) in poses.try_iter()?.enumerate() {
@@ -997,16 +1018,23 @@ fn refine_depth<'py>(
         min_pixels: kw.usize("min_pixels", b.min_pixels)?,
         eps_rotation: kw.f64("eps_rotation", b.eps_rotation)?,
         eps_translation: kw.f64("eps_translation", b.eps_translation)?,
+        edge_weight: kw.f64("edge_weight", b.edge_weight)?,
+        edge_reach_px: kw.f64("edge_reach_px", b.edge_reach_px)?,
+        edge_kernel_px: kw.f64("edge_kernel_px", b.edge_kernel_px)?,
+        edge_min_gradient: kw.f64("edge_min_gradient", b.edge_min_gradient)?,
+        edge_occlusion_mm: kw.f64("edge_occlusion_mm", b.edge_occlusion_mm)?,
+        edge_sigma_px: kw.f64("edge_sigma_px", b.edge_sigma_px)?,
     };
     kw.finish()?;
     let dv: Vec<depth_refine::DepthView> = cams
         .iter()
         .zip(&depths)
-        .map(|(cam, (d, w, h))| depth_refine::DepthView {
+        .map(|(cam, (d, w, h, g))| depth_refine::DepthView {
             cam,
             width: *w,
             height: *h,
             depth: d,
+            gray: g.as_deref(),
         })
         .collect();
     let out = py
@@ -1019,6 +1047,7 @@ fn refine_depth<'py>(
         d.set_item("success", r.success)?;
         d.set_item("pixels", r.pixels)?;
         d.set_item("rmse", r.rmse)?;
+        d.set_item("edges", r.edges)?;
         d.set_item("iterations", r.iterations)?;
         list.append(d)?;
     }

@@ -1,0 +1,200 @@
+//! Image edges for pose refinement: the gradient of a grey image after a Gaussian blur, and a
+//! sub-pixel search along a line for the edge nearest to a predicted one (as in RAPiD-style edge
+//! tracking).
+
+/// The blurred image's gradient (grey levels per pixel), row-major.
+pub struct Gradient {
+    pub width: usize,
+    pub height: usize,
+    gx: Vec<f32>,
+    gy: Vec<f32>,
+}
+
+fn gaussian_kernel(sigma: f64) -> Vec<f32> {
+    let r = (3.0 * sigma).ceil().max(1.0) as i64;
+    let k: Vec<f64> = (-r..=r)
+        .map(|i| (-(i * i) as f64 / (2.0 * sigma * sigma)).exp())
+        .collect();
+    let s: f64 = k.iter().sum();
+    k.iter().map(|v| (v / s) as f32).collect()
+}
+
+/// Separable convolution with replicated borders; `horizontal` picks the axis.
+fn convolve(img: &[f32], w: usize, h: usize, k: &[f32], horizontal: bool) -> Vec<f32> {
+    let r = (k.len() / 2) as i64;
+    let mut out = vec![0f32; w * h];
+    for y in 0..h {
+        for x in 0..w {
+            let mut acc = 0f32;
+            for (j, kv) in k.iter().enumerate() {
+                let o = j as i64 - r;
+                let (xx, yy) = if horizontal {
+                    ((x as i64 + o).clamp(0, w as i64 - 1) as usize, y)
+                } else {
+                    (x, (y as i64 + o).clamp(0, h as i64 - 1) as usize)
+                };
+                acc += kv * img[yy * w + xx];
+            }
+            out[y * w + x] = acc;
+        }
+    }
+    out
+}
+
+impl Gradient {
+    /// `gray` is (height, width) row-major; `sigma` <= 0 skips the blur.
+    pub fn new(gray: &[f32], width: usize, height: usize, sigma: f64) -> Gradient {
+        let blurred = if sigma > 0.0 {
+            let k = gaussian_kernel(sigma);
+            let t = convolve(gray, width, height, &k, true);
+            convolve(&t, width, height, &k, false)
+        } else {
+            gray.to_vec()
+        };
+        let at = |x: usize, y: usize| blurred[y * width + x];
+        let mut gx = vec![0f32; width * height];
+        let mut gy = vec![0f32; width * height];
+        for y in 0..height {
+            for x in 0..width {
+                let (xl, xr) = (x.saturating_sub(1), (x + 1).min(width - 1));
+                let (yu, yd) = (y.saturating_sub(1), (y + 1).min(height - 1));
+                gx[y * width + x] = (at(xr, y) - at(xl, y)) / (xr - xl).max(1) as f32;
+                gy[y * width + x] = (at(x, yd) - at(x, yu)) / (yd - yu).max(1) as f32;
+            }
+        }
+        Gradient {
+            width,
+            height,
+            gx,
+            gy,
+        }
+    }
+
+    /// Bilinear gradient at (u, v) (pixel centres at integers); `None` outside the image.
+    pub fn sample(&self, u: f64, v: f64) -> Option<(f64, f64)> {
+        if !(u >= 0.0 && v >= 0.0 && u <= (self.width - 1) as f64 && v <= (self.height - 1) as f64)
+        {
+            return None;
+        }
+        let (x0, y0) = (u.floor() as usize, v.floor() as usize);
+        let (x1, y1) = ((x0 + 1).min(self.width - 1), (y0 + 1).min(self.height - 1));
+        let (fx, fy) = (u - x0 as f64, v - y0 as f64);
+        let lerp = |g: &[f32]| {
+            let a =
+                g[y0 * self.width + x0] as f64 * (1.0 - fx) + g[y0 * self.width + x1] as f64 * fx;
+            let b =
+                g[y1 * self.width + x0] as f64 * (1.0 - fx) + g[y1 * self.width + x1] as f64 * fx;
+            a * (1.0 - fy) + b * fy
+        };
+        Some((lerp(&self.gx), lerp(&self.gy)))
+    }
+
+    /// The signed offset (px, along the unit normal `n`) from `p` of the edge nearest to it within
+    /// `reach`: the local maximum of |grad . n| closest to `p` that reaches `min_gradient`, placed
+    /// at the centroid of the gradient over a pixel either side (a parabola through bilinear
+    /// samples would lock onto pixel centres). Nearest rather than strongest: the search starts
+    /// within a pixel or two of the true edge, and a stronger one beside it is usually another edge
+    /// (a crease, a neighbour's outline).
+    pub fn nearest_edge(
+        &self,
+        p: (f64, f64),
+        n: (f64, f64),
+        reach: f64,
+        min_gradient: f64,
+    ) -> Option<f64> {
+        const STEP: f64 = 0.25;
+        const HALF: i64 = 4; // samples in a pixel
+        let m = (reach / STEP).round() as i64 + HALF;
+        let mut g = Vec::with_capacity(2 * m as usize + 1);
+        for i in -m..=m {
+            let s = i as f64 * STEP;
+            let (gx, gy) = self.sample(p.0 + s * n.0, p.1 + s * n.1)?;
+            g.push((gx * n.0 + gy * n.1).abs());
+        }
+        let mut best: Option<usize> = None;
+        for i in HALF as usize..g.len() - HALF as usize {
+            if g[i] >= min_gradient && g[i] >= g[i - 1] && g[i] > g[i + 1] {
+                let off = |j: usize| (j as i64 - m).abs();
+                if best.is_none_or(|b| off(i) < off(b)) {
+                    best = Some(i);
+                }
+            }
+        }
+        // The centroid, re-centred until it settles (a window off the peak's middle pulls it).
+        let mut c = best? as f64;
+        for _ in 0..4 {
+            let i = (c.round() as usize).clamp(HALF as usize, g.len() - 1 - HALF as usize);
+            let win = &g[i - HALF as usize..=i + HALF as usize];
+            let base = win.iter().cloned().fold(f64::MAX, f64::min);
+            let (mut sw, mut sx) = (0.0, 0.0);
+            for (j, v) in win.iter().enumerate() {
+                sw += v - base;
+                sx += (v - base) * (i + j) as f64;
+            }
+            if sw <= 0.0 {
+                break;
+            }
+            c = sx / sw - HALF as f64;
+        }
+        Some((c - m as f64) * STEP)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A vertical step edge at column `edge` (sub-pixel: the boundary pixel is mixed by area).
+    fn step_image(w: usize, h: usize, edge: f64) -> Vec<f32> {
+        let mut img = vec![0f32; w * h];
+        for y in 0..h {
+            for x in 0..w {
+                let cover = (x as f64 + 0.5 - edge).clamp(0.0, 1.0); // share of the pixel right of the edge
+                img[y * w + x] = (40.0 + 120.0 * cover) as f32;
+            }
+        }
+        img
+    }
+
+    #[test]
+    fn a_step_edge_is_found_to_a_tenth_of_a_pixel_from_either_side() {
+        for edge in [20.3, 20.5, 20.8] {
+            let g = Gradient::new(&step_image(48, 16, edge), 48, 16, 1.0);
+            for start in [18.6, 21.9] {
+                let s = g.nearest_edge((start, 8.0), (1.0, 0.0), 4.0, 3.0).unwrap();
+                assert!(
+                    (start + s - edge).abs() < 0.1,
+                    "edge {edge} from {start}: {}",
+                    start + s
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn a_flat_image_has_no_edge() {
+        let g = Gradient::new(&vec![100f32; 32 * 32], 32, 32, 1.0);
+        assert_eq!(g.nearest_edge((16.0, 16.0), (0.6, 0.8), 4.0, 3.0), None);
+    }
+
+    #[test]
+    fn the_nearest_of_two_edges_wins_over_the_stronger() {
+        let (w, h) = (64, 8);
+        let mut img = vec![0f32; w * h];
+        for y in 0..h {
+            for x in 0..w {
+                img[y * w + x] = if x < 30 {
+                    0.0
+                } else if x < 34 {
+                    40.0
+                } else {
+                    200.0
+                };
+            }
+        }
+        let g = Gradient::new(&img, w, h, 0.7);
+        // Edges at 29.5 (40 levels) and 33.5 (160 levels); from 30.5 the weaker one is nearer.
+        let s = g.nearest_edge((30.5, 4.0), (1.0, 0.0), 4.0, 3.0);
+        assert!(s.is_some_and(|s| (30.5 + s - 29.5).abs() < 0.2), "{s:?}");
+    }
+}
