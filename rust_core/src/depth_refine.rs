@@ -483,14 +483,11 @@ mod tests {
     use crate::geom::{axis_angle, rotation_distance};
     use crate::synth;
 
-    /// An L of two boxes (mm): no symmetry, so depth fixes all six degrees of freedom.
-    fn l_part() -> Mesh {
+    /// Axis-aligned boxes (min, max corners, mm) as one mesh.
+    fn boxes(parts: &[([f64; 3], [f64; 3])]) -> Mesh {
         let mut v: Vec<[f64; 3]> = Vec::new();
         let mut f: Vec<[usize; 3]> = Vec::new();
-        for (lo, hi) in [
-            ([-40.0, -10.0, -3.0], [40.0, 10.0, 3.0]),
-            ([-40.0, -10.0, 3.0], [-34.0, 10.0, 30.0]),
-        ] {
+        for (lo, hi) in parts {
             let o = v.len();
             for i in 0..8 {
                 v.push([
@@ -512,6 +509,22 @@ mod tests {
             }
         }
         Mesh::new(v, f).unwrap()
+    }
+
+    /// An L of two boxes (mm): no symmetry, so depth fixes all six degrees of freedom.
+    fn l_part() -> Mesh {
+        boxes(&[
+            ([-40.0, -10.0, -3.0], [40.0, 10.0, 3.0]),
+            ([-40.0, -10.0, 3.0], [-34.0, 10.0, 30.0]),
+        ])
+    }
+
+    fn assert_near(r: &Refined, truth: &Pose, mm: f64, deg: f64) {
+        assert!((r.pose.t - truth.t).norm() < mm, "{r:?}");
+        assert!(
+            rotation_distance(&r.pose.r, &truth.r).to_degrees() < deg,
+            "{r:?}"
+        );
     }
 
     fn depth_of(mesh: &Mesh, cam: &Camera, poses: &[Pose]) -> Vec<f32> {
@@ -567,11 +580,7 @@ mod tests {
         let p = to_convergence();
         let r = &refine_depth(&mesh, &views(&cams, &depths), &[off(&truth)], &p).unwrap()[0];
         assert!(r.success, "{r:?}");
-        assert!((r.pose.t - truth.t).norm() < 0.02, "{r:?}");
-        assert!(
-            rotation_distance(&r.pose.r, &truth.r).to_degrees() < 0.02,
-            "{r:?}"
-        );
+        assert_near(r, &truth, 0.02, 0.02);
         assert!(r.pixels > 1000 && r.rmse < 0.05, "{r:?}");
     }
 
@@ -599,11 +608,7 @@ mod tests {
         let p = to_convergence();
         let r = &refine_depth(&mesh, &views(&cams, &depths), &[off(&truth)], &p).unwrap()[0];
         assert!(r.success);
-        assert!((r.pose.t - truth.t).norm() < 0.05, "{r:?}");
-        assert!(
-            rotation_distance(&r.pose.r, &truth.r).to_degrees() < 0.05,
-            "{r:?}"
-        );
+        assert_near(r, &truth, 0.05, 0.05);
     }
 
     #[test]
@@ -679,33 +684,12 @@ mod tests {
 
     /// A 60 x 40 x 4 mm plate 600 mm under a camera looking straight down.
     fn plate_under_a_camera() -> (Mesh, Camera) {
-        let (lo, hi) = ([-30.0, -20.0, -2.0], [30.0, 20.0, 2.0]);
-        let v: Vec<[f64; 3]> = (0..8)
-            .map(|i| {
-                [
-                    if i & 1 == 0 { lo[0] } else { hi[0] },
-                    if i & 2 == 0 { lo[1] } else { hi[1] },
-                    if i & 4 == 0 { lo[2] } else { hi[2] },
-                ]
-            })
-            .collect();
-        let mut f = Vec::new();
-        for q in [
-            [0, 1, 3, 2],
-            [4, 6, 7, 5],
-            [0, 4, 5, 1],
-            [2, 3, 7, 6],
-            [0, 2, 6, 4],
-            [1, 5, 7, 3],
-        ] {
-            f.push([q[0], q[1], q[2]]);
-            f.push([q[0], q[2], q[3]]);
-        }
         let k = Matrix3::new(600.0, 0.0, 320.0, 0.0, 600.0, 240.0, 0.0, 0.0, 1.0);
         let r_c2w = Matrix3::from_columns(&[Vector3::x(), -Vector3::y(), -Vector3::z()]);
         let c2w = Pose::new(r_c2w, Vector3::new(0.0, 0.0, 600.0));
+        let plate = boxes(&[([-30.0, -20.0, -2.0], [30.0, 20.0, 2.0])]);
         (
-            Mesh::new(v, f).unwrap(),
+            plate,
             Camera::new(k, c2w.inverse(), Some((640, 480))).unwrap(),
         )
     }
@@ -737,12 +721,8 @@ mod tests {
         };
         let r = &refine_depth(&mesh, &view, &[start], &p).unwrap()[0];
         assert!(r.success && r.edges > 150, "{r:?}");
-        assert!((r.pose.t - truth.t).norm() < 0.1, "{r:?}");
         // (the grey image is the pixel-sampled mask: its stairs along the 17 deg edges cost ~0.1 deg)
-        assert!(
-            rotation_distance(&r.pose.r, &truth.r).to_degrees() < 0.2,
-            "{r:?}"
-        );
+        assert_near(r, &truth, 0.1, 0.2);
     }
 
     #[test]
