@@ -25,15 +25,27 @@ def oracle_summary(data, out, *sets):
 
 
 def test_ideal_depth_makes_the_oracle_exact_and_the_refinement_helps_on_noisy_depth(data, tmp_path):
-    ideal = oracle_summary(data, tmp_path / "ideal", "validate.depth=ideal")
-    sensor = oracle_summary(data, tmp_path / "sensor")
-    unrefined = oracle_summary(data, tmp_path / "unrefined", "validate.depth_refine.enabled=false")
+    depth_only = "validate.depth_refine.edge_weight=0"
+    ideal = oracle_summary(data, tmp_path / "ideal", "validate.depth=ideal", depth_only)
     assert ideal["n_gt"] > 0 and ideal["correct_detection_rate"] == 1.0
     te_ideal, re_ideal = ideal["mean_error"]["green"]
     assert te_ideal < 0.05 and re_ideal < 0.1
     # The sensor-like depth (0.3 mm noise, holes): refined, the oracle stays correct and no worse.
+    sensor = oracle_summary(data, tmp_path / "sensor", depth_only)
+    unrefined = oracle_summary(data, tmp_path / "unrefined", "validate.depth_refine.enabled=false")
     assert sensor["correct_detection_rate"] == 1.0
     assert sensor["mean_error"]["green"][0] <= unrefined["mean_error"]["green"][0] + 0.02
+
+
+def test_the_silhouette_term_keeps_the_oracle_within_its_own_error(data, tmp_path):
+    # These scenes' images are shaded at pixel centres (no antialiasing) at 320x256, so their edges
+    # are placed to about half a pixel: on exact depth the term ends ~0.13 mm / 0.5 deg off the
+    # oracle's exact pose (Blender's antialiased 640x512 renders: 0.09 mm / 0.12 deg, README).
+    for depth in ("ideal", "sensor"):
+        s = oracle_summary(data, tmp_path / depth, f"validate.depth={depth}")
+        assert s["correct_detection_rate"] == 1.0
+        te, re = s["mean_error"]["green"]
+        assert te < 0.25 and re < 0.8, (depth, te, re)
 
 
 def test_ideal_depth_without_depth_gt_is_refused_before_anything_is_written(data, tmp_path):
