@@ -682,6 +682,16 @@ mod tests {
         assert!(Mesh::new(vec![[0.0; 3]; 3], vec![[0, 1, 5]]).is_err());
     }
 
+    fn grey_view<'a>(cam: &'a Camera, depth: &'a [f32], gray: &'a [f32]) -> DepthView<'a> {
+        DepthView {
+            cam,
+            width: 640,
+            height: 480,
+            depth,
+            gray: Some(gray),
+        }
+    }
+
     /// A 60 x 40 x 4 mm plate 600 mm under a camera looking straight down.
     fn plate_under_a_camera() -> (Mesh, Camera) {
         let k = Matrix3::new(600.0, 0.0, 320.0, 0.0, 600.0, 240.0, 0.0, 0.0, 1.0);
@@ -705,13 +715,7 @@ mod tests {
             .iter()
             .map(|&d| if d > 0.0 { 200.0 } else { 50.0 })
             .collect();
-        let view = [DepthView {
-            cam: &cam,
-            width: 640,
-            height: 480,
-            depth: &depth,
-            gray: Some(&gray),
-        }];
+        let view = [grey_view(&cam, &depth, &gray)];
         let start = Pose::new(truth.r, Vector3::new(1.2, -0.9, 0.0));
         let depth_only = &refine_depth(&mesh, &view, &[start], &to_convergence()).unwrap()[0];
         assert!((depth_only.pose.t - truth.t).norm() > 1.0, "{depth_only:?}");
@@ -730,13 +734,7 @@ mod tests {
         let (mesh, cam) = plate_under_a_camera();
         let depth = vec![0f32; 640 * 480];
         let gray = vec![0f32; 100];
-        let view = [DepthView {
-            cam: &cam,
-            width: 640,
-            height: 480,
-            depth: &depth,
-            gray: Some(&gray),
-        }];
+        let view = [grey_view(&cam, &depth, &gray)];
         let start = [Pose::new(Matrix3::identity(), Vector3::zeros())];
         let e = refine_depth(&mesh, &view, &start, &DepthRefineParams::default()).unwrap_err();
         assert!(e.to_string().contains("views[0].gray"), "{e}");
