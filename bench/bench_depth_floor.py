@@ -62,7 +62,7 @@ def main() -> int:
         truths = [(sc.R_m2w[g], sc.t_m2w[g]) for g in evaluated]
         for name, depth_of in sources.items():
             views = refine_views(sc.cameras(), [depth_of(sc, v) for v in range(len(sc.views))],
-                                 [sc.rgb(v) for v in range(len(sc.views))])
+                                 [sc.gray(v) for v in range(len(sc.views))])
             refined = rust_core.refine_depth(views, *mesh, truths, **refine)
             for g, ref in zip(evaluated, refined, strict=True):
                 ends = {"depth refinement": (ref["R"], ref["t"])}

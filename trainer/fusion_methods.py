@@ -11,7 +11,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
 
-import cv2
 import numpy as np
 
 import rust_core
@@ -102,25 +101,21 @@ def depth_refine_params(cfg: DepthRefineConfig) -> dict:
             "edge_occlusion_mm": cfg.edge_occlusion_mm, "edge_sigma_px": cfg.edge_sigma_px}
 
 
-def refine_views(cameras: list[dict], depths: list[np.ndarray], images: list[np.ndarray] | None) -> list[dict]:
+def refine_views(cameras: list[dict], depths: list[np.ndarray], grays: list[np.ndarray] | None) -> list[dict]:
     """rust_core.refine_depth's views: camera, depth and (for the silhouette term) the grey image."""
-    grays = [None] * len(cameras) if images is None else [gray(im) for im in images]
+    grays = [None] * len(cameras) if grays is None else grays
     return [{**cam, "depth": d, "gray": g} for cam, d, g in zip(cameras, depths, grays, strict=True)]
 
 
-def gray(image: np.ndarray) -> np.ndarray:
-    return (cv2.cvtColor(image, cv2.COLOR_RGB2GRAY) if image.ndim == 3 else image).astype(np.float32)
-
-
 def depth_refined(estimates: list[Estimate], cameras: list[dict], depths: list[np.ndarray],
-                  images: list[np.ndarray] | None, mesh_vertices: np.ndarray, mesh_faces: np.ndarray,
+                  grays: list[np.ndarray] | None, mesh_vertices: np.ndarray, mesh_faces: np.ndarray,
                   cfg: DepthRefineConfig) -> list[Estimate]:
-    """Each pose refined against the sensor depth of `cameras` and the edges of their `images` (RGB,
-    rust_core.refine_depth); a pose the refinement cannot use (too few agreeing pixels) stays.
-    Confidences are the method's own."""
+    """Each pose refined against the sensor depth of `cameras` and the edges of their grey images
+    (rust_core.refine_depth; None: depth only); a pose the refinement cannot use (too few agreeing
+    pixels) stays. Confidences are the method's own."""
     if not cfg.enabled or not estimates:
         return estimates
-    views = refine_views(cameras, depths, images if cfg.edge_weight > 0 else None)
+    views = refine_views(cameras, depths, grays)
     out = rust_core.refine_depth(views, mesh_vertices, mesh_faces, [(e.R, e.t) for e in estimates],
                                  **depth_refine_params(cfg))
     return [replace(e, R=np.asarray(r["R"]), t=np.asarray(r["t"])) if r["success"] else e

@@ -6,6 +6,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import cv2
 import numpy as np
 
 from generator import bop_io
@@ -42,9 +43,16 @@ class TestScene:
     # The renderer's exact depth (depth_gt/) instead of the sensor's: what a perfect sensor would give.
     ideal_depth: bool = False
     _depth: dict[int, np.ndarray] = field(default_factory=dict, repr=False)
+    _gray: dict[int, np.ndarray] = field(default_factory=dict, repr=False)
 
     def rgb(self, v: int) -> np.ndarray:
         return bop_io.read_rgb(bop_io.rgb_path(self.dir, self.views[v].im_id))
+
+    def gray(self, v: int) -> np.ndarray:
+        """The RGB image in grey levels (float32), kept: every method's refinement reads it."""
+        if v not in self._gray:
+            self._gray[v] = cv2.cvtColor(self.rgb(v), cv2.COLOR_RGB2GRAY).astype(np.float32)
+        return self._gray[v]
 
     def depth_mm(self, v: int) -> np.ndarray:
         if v not in self._depth:

@@ -271,9 +271,10 @@ def _ours(predictor, scene, n: int, dets: list[dict], obj: ObjectModel, surface:
 
 def _refined(est: list[Estimate], scene, views, obj: ObjectModel, vc) -> list[Estimate]:
     """The methods' last step: depth refinement on the views the method used."""
+    dr = vc.depth_refine
     views = list(views)
-    images = [scene.rgb(v) for v in views] if vc.depth_refine.edge_weight > 0 else None
-    return depth_refined(est, [scene.cameras()[v] for v in views], [scene.depth_mm(v) for v in views], images,
+    grays = [scene.gray(v) for v in views] if dr.enabled and dr.edge_weight > 0 and est else None
+    return depth_refined(est, [scene.cameras()[v] for v in views], [scene.depth_mm(v) for v in views], grays,
                          obj.mesh.vertices, obj.mesh.faces, vc.depth_refine)
 
 
