@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import signal
 
 import pytest
@@ -12,6 +13,7 @@ from synthetic_bop import make_dataset
 from trainer_helpers import quiet, tiny_config
 
 from generator.errors import BinsightError
+from trainer import dataset as ds
 from trainer.train import TrainingInterrupted, load_checkpoint, train
 
 SETS = ("train.keypoints.epochs=2", "train.detector.epochs=2", "train.checkpoint_every=3")
@@ -104,3 +106,17 @@ def test_init_refuses_another_network_and_resume(data, tmp_path):
         train(data, tmp_path / "first", None, resume=True, init=tmp_path / "first", log=quiet)
     with pytest.raises(BinsightError, match="no checkpoint"):
         train(data, tmp_path / "none", tiny_config("train.detector.epochs=0"), init=tmp_path / "missing", log=quiet)
+
+
+def test_dataset_hash_ignores_test_splits_and_dataset_info_but_not_training_annotations(data, tmp_path):
+    root = tmp_path / "data"
+    shutil.copytree(data, root)
+    before = ds.dataset_hash(root)
+    # What a later `generate --split test` or a changed validation setting writes: not training input.
+    (root / "dataset_info.json").write_text(json.dumps({"config": {"validate": {"depth_refine": {"iterations": 10}}}}))
+    (root / "test" / "000000").mkdir(parents=True)
+    (root / "test" / "000000" / "scene_gt.json").write_text("{}")
+    assert ds.dataset_hash(root) == before
+    gt = next((root / "train_pbr").glob("*/scene_gt.json"))
+    gt.write_text(gt.read_text().replace("1", "2", 1))
+    assert ds.dataset_hash(root) != before

@@ -79,11 +79,19 @@ def load_object(root: Path, obj_id: int) -> ObjectInfo:
     )
 
 
+# What training reads. The rest of a dataset (test splits, dataset_info.json, which every `generate`
+# call rewrites with its whole config, validation settings included) may change under a run without
+# changing what it learns from, so it stays out of the hash that guards a resumed run.
+TRAINING_INPUTS = ("models", TRAIN_SPLIT)
+
+
 def dataset_hash(root: Path) -> str:
-    """sha256 over every file's relative path and size and the content of every JSON file: it changes
-    when annotations, models or the file set change (image bytes are not read, for speed)."""
+    """sha256 over the training inputs (models/ and train_pbr/): every file's relative path and size and
+    the content of every JSON file. It changes when annotations, models or the file set change (image
+    bytes are not read, for speed); other splits and dataset_info.json do not count."""
     h = hashlib.sha256()
-    for p in sorted(q for q in root.rglob("*") if q.is_file() and not q.name.startswith(".")):
+    files = (q for d in TRAINING_INPUTS for q in (root / d).rglob("*"))
+    for p in sorted(q for q in files if q.is_file() and not q.name.startswith(".")):
         rel = p.relative_to(root).as_posix()
         h.update(f"{rel}\0{p.stat().st_size}\0".encode())
         if p.suffix == ".json":
