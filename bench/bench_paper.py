@@ -57,6 +57,8 @@ def main() -> int:
             e = r["mean_error"]["green"]
             cells.append(f"{100 * r['correct_detection_rate']:5.1f}% " + (f"({e[0]:.2f}, {e[1]:.1f})" if e else "(-)"))
         print(f"{part:<10}{s['evaluated_objects']:>8}" + "".join(f"{c:>22}" for c in cells))
+        med = [s["methods"][m].get("median_error", {}).get("green") for m in ms]
+        print(f"{'  median':<18}" + "".join(f"{f'({e[0]:.2f}, {e[1]:.1f})' if e else '(-)':>22}" for e in med))
     for part, s, sizes in rows:
         secs = s.get("demo_seconds", {})
         print(f"{part}: " + ", ".join(f"{k} {v}" for k, v in sizes.items()) + "; "

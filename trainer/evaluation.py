@@ -31,6 +31,9 @@ class Tally:
             "correct_detection_rate": self.outcome["green"] / n,
             "share": {k: v / n for k, v in self.outcome.items()},
             "mean_error": {k: (list(np.mean(v, axis=0)) if v else None) for k, v in self.errors.items()},
+            # The mean of the correct ones is the paper's figure; 0.1 d still counts a part turned tens
+            # of degrees about its long axis as correct, and one such moves the mean by tenths of a mm.
+            "median_error": {k: (list(np.median(v, axis=0)) if v else None) for k, v in self.errors.items()},
             "average_precision": float(pr["average_precision"]) if pr else 0.0,
             "n_estimates": len(self.scores),
         }

@@ -1,0 +1,24 @@
+"""The scoring's summary: correct-detection rate, and the mean and median errors of the correct ones."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from trainer.evaluation import Tally, score_scene
+from trainer.fusion_methods import Estimate
+
+
+def test_summary_reports_mean_and_median_error_of_correct_detections():
+    rng = np.random.default_rng(0)
+    points = rng.uniform(-40, 40, size=(500, 3))  # diameter ~ 130 mm: 0.1 d ~ 13 mm
+    t_gt = np.array([[0.0, 0, 0], [200, 0, 0], [0, 200, 0], [0, 0, 200]])
+    R_gt = np.repeat(np.eye(3)[None], 4, axis=0)
+    offsets = [0.5, 1.0, 1.5, 6.0]  # mm along x; the last still "correct" at 0.1 d, the far tail
+    est = [Estimate(np.eye(3), t + [dx, 0, 0], 0.9, 0.1, 0.5, 0.9, [0]) for t, dx in zip(t_gt, offsets)]
+    tally = Tally()
+    outcomes = score_scene(tally, est, R_gt, t_gt, np.ones(4, bool), points, 130.0, np.eye(4)[None], "add", 0.1, 0.3)
+    s = tally.summary()
+    assert outcomes == ["green"] * 4 and s["correct_detection_rate"] == 1.0
+    assert np.allclose(s["mean_error"]["green"], [np.mean(offsets), 0.0], atol=1e-9)
+    assert np.allclose(s["median_error"]["green"], [1.25, 0.0], atol=1e-9)
+    assert s["median_error"]["yellow"] is None and s["median_error"]["red"] is None
