@@ -310,16 +310,12 @@ def format_table(summary: dict) -> str:
     head = f"{'object':<10}" + "".join(f"{LABELS[m]:>20}" for m in ms)
     line = f"obj {summary['obj_id']:<6}" + "".join(
         f"{100 * summary['methods'][m]['correct_detection_rate']:>19.1f}%" for m in ms)
-    def err(m: str) -> str:
-        e = summary["methods"][m]["mean_error"]["green"]
+    def err(m: str, key: str) -> str:
+        e = summary["methods"][m].get(key, {}).get("green")
         return f"{f'({e[0]:.2f}, {e[1]:.2f})' if e else '-':>20}"
 
-    def med(m: str) -> str:
-        e = summary["methods"][m].get("median_error", {}).get("green")
-        return f"{f'({e[0]:.2f}, {e[1]:.2f})' if e else '-':>20}"
-
-    err_line = f"{'mm, deg':<10}" + "".join(err(m) for m in ms)
-    err_line += f"\n{'median':<10}" + "".join(med(m) for m in ms)
+    err_line = f"{'mm, deg':<10}" + "".join(err(m, "mean_error") for m in ms)
+    err_line += f"\n{'median':<10}" + "".join(err(m, "median_error") for m in ms)
     ap = f"{'AP':<10}" + "".join(f"{summary['methods'][m]['average_precision']:>20.3f}" for m in ms)
     return (f"correct-detection rate (< {summary['error'].upper()} 0.1 d), {summary['evaluated_objects']} objects "
             f"in {summary['scenes']} scenes\n{head}\n{line}\n{err_line}\n{ap}")
