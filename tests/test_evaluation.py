@@ -14,7 +14,8 @@ def test_summary_reports_mean_and_median_error_of_correct_detections():
     t_gt = np.array([[0.0, 0, 0], [200, 0, 0], [0, 200, 0], [0, 0, 200]])
     R_gt = np.repeat(np.eye(3)[None], 4, axis=0)
     offsets = [0.5, 1.0, 1.5, 6.0]  # mm along x; the last still "correct" at 0.1 d, the far tail
-    est = [Estimate(np.eye(3), t + [dx, 0, 0], 0.9, 0.1, 0.5, 0.9, [0]) for t, dx in zip(t_gt, offsets)]
+    shifts = [np.array([dx, 0.0, 0.0]) for dx in offsets]
+    est = [Estimate(np.eye(3), t + d, 0.9, 0.1, 0.5, 0.9, [0]) for t, d in zip(t_gt, shifts, strict=True)]
     tally = Tally()
     outcomes = score_scene(tally, est, R_gt, t_gt, np.ones(4, bool), points, 130.0, np.eye(4)[None], "add", 0.1, 0.3)
     s = tally.summary()
