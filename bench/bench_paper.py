@@ -34,6 +34,10 @@ def data_sizes(out: Path, cfg: TrainConfig) -> dict[str, int]:
     return sizes
 
 
+def _pair(e: list[float] | None) -> str:
+    return f"({e[0]:.2f}, {e[1]:.1f})" if e else "(-)"
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--parts", nargs="+", default=["bracket"])
@@ -51,14 +55,10 @@ def main() -> int:
     print("\ncorrect-detection rate at 0.1 d (ADD, ADD-S for symmetric parts); (mean mm, deg) of the correct ones")
     print(f"{'part':<10}{'objects':>8}" + "".join(f"{LABELS[m]:>22}" for m in ms))
     for part, s, _ in rows:
-        cells = []
-        for m in ms:
-            r = s["methods"][m]
-            e = r["mean_error"]["green"]
-            cells.append(f"{100 * r['correct_detection_rate']:5.1f}% " + (f"({e[0]:.2f}, {e[1]:.1f})" if e else "(-)"))
+        r = s["methods"]
+        cells = [f"{100 * r[m]['correct_detection_rate']:5.1f}% " + _pair(r[m]["mean_error"]["green"]) for m in ms]
         print(f"{part:<10}{s['evaluated_objects']:>8}" + "".join(f"{c:>22}" for c in cells))
-        med = [s["methods"][m].get("median_error", {}).get("green") for m in ms]
-        print(f"{'  median':<18}" + "".join(f"{f'({e[0]:.2f}, {e[1]:.1f})' if e else '(-)':>22}" for e in med))
+        print(f"{'  median':<18}" + "".join(f"{_pair(r[m]['median_error']['green']):>22}" for m in ms))
     for part, s, sizes in rows:
         secs = s.get("demo_seconds", {})
         print(f"{part}: " + ", ".join(f"{k} {v}" for k, v in sizes.items()) + "; "

@@ -136,7 +136,7 @@ def write_report(out: Path, summary: dict, tallies, scenes, data: Path, split: s
             cell(m, lambda s, k=k: f"{100 * s['share'][k]:.1f}% {err(s['mean_error'][k])}") for m in ms) + "</tr>"
           for k in ("green", "yellow", "red")),
         "<tr><th>median error, green</th>" + "".join(
-            cell(m, lambda s: err(s.get("median_error", {}).get("green"))) for m in ms) + "</tr>",
+            cell(m, lambda s: err(s["median_error"]["green"])) for m in ms) + "</tr>",
         "<tr><th>average precision</th>" + "".join(cell(m, lambda s: f"{s['average_precision']:.3f}") for m in ms)
         + "</tr>",
         "<tr><th>precision at recall</th>" + "".join(cell(m, lambda s: ", ".join(

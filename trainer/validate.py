@@ -311,7 +311,7 @@ def format_table(summary: dict) -> str:
     line = f"obj {summary['obj_id']:<6}" + "".join(
         f"{100 * summary['methods'][m]['correct_detection_rate']:>19.1f}%" for m in ms)
     def err(m: str, key: str) -> str:
-        e = summary["methods"][m].get(key, {}).get("green")
+        e = summary["methods"][m][key]["green"]
         return f"{f'({e[0]:.2f}, {e[1]:.2f})' if e else '-':>20}"
 
     err_line = f"{'mm, deg':<10}" + "".join(err(m, "mean_error") for m in ms)
