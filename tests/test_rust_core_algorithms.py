@@ -428,6 +428,11 @@ def test_refine_depth_leaves_a_pose_without_depth_and_names_bad_input():
     empty = [{**c, "depth": np.zeros((480, 640), np.float32)} for c in cams]
     (r,) = rust_core.refine_depth(empty, V, F, [(R0, t0)])
     assert not r["success"] and np.allclose(r["R"], R0) and np.allclose(r["t"], t0)
+    # no iteration was ever supported, so there is no last supported pose to keep
+    (r,) = rust_core.refine_depth(empty, V, F, [(R0, t0)], keep_last_supported=True)
+    assert not r["success"] and np.allclose(r["t"], t0)
+    with pytest.raises(ValueError, match="keep_last_supported: expected true or false"):
+        rust_core.refine_depth(empty, V, F, [(R0, t0)], keep_last_supported="yes")
     with pytest.raises(ValueError, match="tau_end"):
         rust_core.refine_depth(empty, V, F, [(R0, t0)], tau_start=2.0, tau_end=3.0)
     with pytest.raises(ValueError, match="unknown parameter"):
@@ -463,3 +468,18 @@ def test_refine_depth_silhouette_term_fixes_a_sideways_offset_depth_cannot_see()
         rust_core.refine_depth([{**view, "gray": gray[:10]}], V, F, start, edge_weight=4.0)
     with pytest.raises(ValueError, match="edge_weight"):
         rust_core.refine_depth([view], V, F, start, edge_weight=-1.0)
+
+
+def test_every_depth_refine_setting_of_the_config_reaches_refine_depth():
+    from trainer.fusion_methods import depth_refine_params
+    from trainer.validate_config import DepthRefineConfig
+
+    cfg = DepthRefineConfig(keep_last_supported=True)
+    params = depth_refine_params(cfg)
+    assert len(params) == len(DepthRefineConfig.model_fields) - 1  # all but `enabled`
+    assert params["keep_last_supported"] is True
+    V, F = l_part_mesh()
+    R0, t0 = gt_pose(0.1, [0.0, 0.0, 0.0])
+    empty = [{**c, "depth": np.zeros((480, 640), np.float32)} for c in cameras(1, np.zeros(3))]
+    (r,) = rust_core.refine_depth(empty, V, F, [(R0, t0)], **params)  # no key is unknown to it
+    assert not r["success"]

@@ -98,7 +98,8 @@ def depth_refine_params(cfg: DepthRefineConfig) -> dict:
             "shrink": cfg.shrink, "kernel_scale": cfg.kernel_scale, "min_pixels": cfg.min_pixels,
             "edge_weight": cfg.edge_weight, "edge_reach_px": cfg.edge_reach_px,
             "edge_kernel_px": cfg.edge_kernel_px, "edge_min_gradient": cfg.edge_min_gradient,
-            "edge_occlusion_mm": cfg.edge_occlusion_mm, "edge_sigma_px": cfg.edge_sigma_px}
+            "edge_occlusion_mm": cfg.edge_occlusion_mm, "edge_sigma_px": cfg.edge_sigma_px,
+            "keep_last_supported": cfg.keep_last_supported}
 
 
 def refine_views(cameras: list[dict], depths: list[np.ndarray], grays: list[np.ndarray] | None) -> list[dict]:

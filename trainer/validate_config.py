@@ -82,6 +82,9 @@ class DepthRefineConfig(Section):
     # Fewer pixels within the band over all views: the pose stays as the method left it (a part seen
     # edge-on, or whose depth is mostly missing, is not pulled by a few hundred pixels).
     min_pixels: int = Field(1000, ge=6)
+    # When the narrowed band holds fewer than min_pixels after a wider band has already moved the
+    # pose, end at that last supported pose rather than give the method's pose back (session 13).
+    keep_last_supported: bool = False
     # The silhouette term (session 10): every rendered contour pixel is also pulled onto the nearest
     # edge of the view's grey image along the contour's normal, weighted like `edge_weight` mm of
     # depth residual per px. Depth fixes the part along the rays, the outline across them, where the

@@ -101,6 +101,9 @@ pub struct DepthRefineParams {
     pub edge_occlusion_mm: f64,
     /// Gaussian blur of the grey image before its gradient (px).
     pub edge_sigma_px: f64,
+    /// When a narrower band holds fewer than `min_pixels` after a wider one has already moved the
+    /// pose, end at that last supported pose (success) instead of returning the start.
+    pub keep_last_supported: bool,
 }
 
 impl Default for DepthRefineParams {
@@ -120,6 +123,7 @@ impl Default for DepthRefineParams {
             edge_min_gradient: 3.0,
             edge_occlusion_mm: 5.0,
             edge_sigma_px: 1.0,
+            keep_last_supported: false,
         }
     }
 }
@@ -392,6 +396,10 @@ fn refine_one(
         }
         it += 1;
         if acc.pixels < p.min_pixels.max(6) {
+            // (a shiny part's depth often agrees within the wide band but not the narrow one)
+            if p.keep_last_supported && pixels > 0 {
+                break;
+            }
             return failed(it);
         }
         let a = acc.a;
@@ -644,6 +652,57 @@ mod tests {
         .unwrap()[0];
         assert!(!r.success);
         assert_eq!(r.pose, start);
+    }
+
+    #[test]
+    fn a_pose_supported_only_by_the_wide_band_is_kept_when_asked() {
+        // Depth noise uniform in +-4 mm: the 5 mm band holds nearly every part pixel, the 2.5 mm
+        // band after it only ~60%. With min_pixels at 80% of the first count the second iteration
+        // lacks support: by default the start comes back (failed), with keep_last_supported the
+        // pose the first iteration reached (already closer to the truth).
+        let mesh = l_part();
+        let truth = synth::pose(0.7, Vector3::zeros());
+        let cams = synth::cameras(4, Vector3::zeros());
+        let depths: Vec<Vec<f32>> = cams
+            .iter()
+            .map(|c| {
+                let mut d = depth_of(&mesh, c, &[truth]);
+                for (k, z) in d.iter_mut().enumerate() {
+                    if *z > 0.0 {
+                        let u = ((k as u64).wrapping_mul(2_654_435_761) % 8001) as f32 / 1000.0;
+                        *z += u - 4.0;
+                    }
+                }
+                d
+            })
+            .collect();
+        let start = off(&truth);
+        let v = views(&cams, &depths);
+        let one = DepthRefineParams {
+            iterations: 1,
+            min_pixels: 6,
+            ..to_convergence()
+        };
+        let first = &refine_depth(&mesh, &v, &[start], &one).unwrap()[0];
+        assert!(first.success, "{first:?}");
+        let strict = DepthRefineParams {
+            min_pixels: first.pixels * 4 / 5,
+            ..to_convergence()
+        };
+        let gave_up = &refine_depth(&mesh, &v, &[start], &strict).unwrap()[0];
+        assert!(!gave_up.success && gave_up.pose == start, "{gave_up:?}");
+        let keep = DepthRefineParams {
+            keep_last_supported: true,
+            ..strict
+        };
+        let kept = &refine_depth(&mesh, &v, &[start], &keep).unwrap()[0];
+        assert!(kept.success && kept.iterations == 2, "{kept:?}");
+        assert!(
+            kept.pose == first.pose && kept.pixels == first.pixels,
+            "{kept:?}"
+        );
+        let err = |p: &Pose| (p.t - truth.t).norm();
+        assert!(err(&kept.pose) < 0.8 * err(&start), "{kept:?}");
     }
 
     #[test]

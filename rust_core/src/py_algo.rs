@@ -160,6 +160,14 @@ impl<'a, 'py> Kw<'a, 'py> {
             None => Ok(default),
         }
     }
+    fn bool(&mut self, key: &str, default: bool) -> PyResult<bool> {
+        match self.get(key)? {
+            Some(v) => v
+                .extract::<bool>()
+                .map_err(|_| err(format!("{key}: expected true or false"))),
+            None => Ok(default),
+        }
+    }
     fn u64(&mut self, key: &str, default: u64) -> PyResult<u64> {
         match self.get(key)? {
             Some(v) => v
@@ -1024,6 +1032,7 @@ fn refine_depth<'py>(
         edge_min_gradient: kw.f64("edge_min_gradient", b.edge_min_gradient)?,
         edge_occlusion_mm: kw.f64("edge_occlusion_mm", b.edge_occlusion_mm)?,
         edge_sigma_px: kw.f64("edge_sigma_px", b.edge_sigma_px)?,
+        keep_last_supported: kw.bool("keep_last_supported", b.keep_last_supported)?,
     };
     kw.finish()?;
     let dv: Vec<depth_refine::DepthView> = cams
