@@ -83,7 +83,9 @@ class DepthRefineConfig(Section):
     # edge-on, or whose depth is mostly missing, is not pulled by a few hundred pixels).
     min_pixels: int = Field(1000, ge=6)
     # When the narrowed band holds fewer than min_pixels after a wider band has already moved the
-    # pose, end at that last supported pose rather than give the method's pose back (session 13).
+    # pose, end at that last supported pose rather than give the method's pose back. Off: on the 6
+    # tuning scenes (seed 1000, session-12 network, session 13) ours 97.6% either way, 1.02 mm /
+    # 2.62 deg -> 1.01 / 2.60, pose fusion 1.43 -> 1.38 mm, the oracle 0.37 -> 0.40 mm: no clear gain.
     keep_last_supported: bool = False
     # The silhouette term (session 10): every rendered contour pixel is also pulled onto the nearest
     # edge of the view's grey image along the contour's normal, weighted like `edge_weight` mm of
