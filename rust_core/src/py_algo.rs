@@ -144,37 +144,29 @@ impl<'a, 'py> Kw<'a, 'py> {
             None => Ok(None),
         }
     }
-    fn f64(&mut self, key: &str, default: f64) -> PyResult<f64> {
+    /// The value under `key` as a `T`, or `default` when absent; a wrong type names the key.
+    fn value<T>(&mut self, key: &str, default: T, expected: &str) -> PyResult<T>
+    where
+        T: for<'b> FromPyObject<'b, 'py>,
+    {
         match self.get(key)? {
             Some(v) => v
-                .extract::<f64>()
-                .map_err(|_| err(format!("{key}: expected a number"))),
+                .extract::<T>()
+                .map_err(|_| err(format!("{key}: expected {expected}"))),
             None => Ok(default),
         }
+    }
+    fn f64(&mut self, key: &str, default: f64) -> PyResult<f64> {
+        self.value(key, default, "a number")
     }
     fn usize(&mut self, key: &str, default: usize) -> PyResult<usize> {
-        match self.get(key)? {
-            Some(v) => v
-                .extract::<usize>()
-                .map_err(|_| err(format!("{key}: expected an integer >= 0"))),
-            None => Ok(default),
-        }
-    }
-    fn bool(&mut self, key: &str, default: bool) -> PyResult<bool> {
-        match self.get(key)? {
-            Some(v) => v
-                .extract::<bool>()
-                .map_err(|_| err(format!("{key}: expected true or false"))),
-            None => Ok(default),
-        }
+        self.value(key, default, "an integer >= 0")
     }
     fn u64(&mut self, key: &str, default: u64) -> PyResult<u64> {
-        match self.get(key)? {
-            Some(v) => v
-                .extract::<u64>()
-                .map_err(|_| err(format!("{key}: expected an integer >= 0"))),
-            None => Ok(default),
-        }
+        self.value(key, default, "an integer >= 0")
+    }
+    fn bool(&mut self, key: &str, default: bool) -> PyResult<bool> {
+        self.value(key, default, "true or false")
     }
     fn string(&mut self, key: &str) -> PyResult<Option<String>> {
         match self.get(key)? {
