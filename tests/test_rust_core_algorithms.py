@@ -433,6 +433,13 @@ def test_refine_depth_leaves_a_pose_without_depth_and_names_bad_input():
     assert not r["success"] and np.allclose(r["t"], t0)
     with pytest.raises(ValueError, match="keep_last_supported: expected true or false"):
         rust_core.refine_depth(empty, V, F, [(R0, t0)], keep_last_supported="yes")
+    # the turn search: nothing to search on without depth, and its step is checked
+    (r,) = rust_core.refine_depth(empty, V, F, [(R0, t0)], search_steps=3)
+    assert not r["success"] and np.allclose(r["t"], t0)
+    with pytest.raises(ValueError, match="search_step_deg"):
+        rust_core.refine_depth(empty, V, F, [(R0, t0)], search_steps=3, search_step_deg=0.0)
+    with pytest.raises(ValueError, match="search_step_deg"):
+        rust_core.refine_depth(empty, V, F, [(R0, t0)], search_steps=10, search_step_deg=20.0)
     with pytest.raises(ValueError, match="tau_end"):
         rust_core.refine_depth(empty, V, F, [(R0, t0)], tau_start=2.0, tau_end=3.0)
     with pytest.raises(ValueError, match="unknown parameter"):
@@ -474,10 +481,13 @@ def test_every_depth_refine_setting_of_the_config_reaches_refine_depth():
     from trainer.fusion_methods import depth_refine_params
     from trainer.validate_config import DepthRefineConfig
 
-    cfg = DepthRefineConfig(keep_last_supported=True)
+    cfg = DepthRefineConfig(keep_last_supported=True, search_steps=2, search_step_deg=10.0)
     params = depth_refine_params(cfg)
     assert len(params) == len(DepthRefineConfig.model_fields) - 1  # all but `enabled`
     assert params["keep_last_supported"] is True
+    assert (params["search_steps"], params["search_step_deg"]) == (2, 10.0)
+    with pytest.raises(ValueError, match="search_steps x search_step_deg"):
+        DepthRefineConfig(search_steps=10, search_step_deg=20.0)
     V, F = l_part_mesh()
     R0, t0 = gt_pose(0.1, [0.0, 0.0, 0.0])
     empty = [{**c, "depth": np.zeros((480, 640), np.float32)} for c in cameras(1, np.zeros(3))]

@@ -99,7 +99,8 @@ def depth_refine_params(cfg: DepthRefineConfig) -> dict:
             "edge_weight": cfg.edge_weight, "edge_reach_px": cfg.edge_reach_px,
             "edge_kernel_px": cfg.edge_kernel_px, "edge_min_gradient": cfg.edge_min_gradient,
             "edge_occlusion_mm": cfg.edge_occlusion_mm, "edge_sigma_px": cfg.edge_sigma_px,
-            "keep_last_supported": cfg.keep_last_supported}
+            "keep_last_supported": cfg.keep_last_supported, "search_steps": cfg.search_steps,
+            "search_step_deg": cfg.search_step_deg}
 
 
 def refine_views(cameras: list[dict], depths: list[np.ndarray], grays: list[np.ndarray] | None) -> list[dict]:

@@ -87,6 +87,13 @@ class DepthRefineConfig(Section):
     # tuning scenes (seed 1000, session-12 network, session 13) ours 97.6% either way, 1.02 mm /
     # 2.62 deg -> 1.01 / 2.60, pose fusion 1.43 -> 1.38 mm, the oracle 0.37 -> 0.40 mm: no clear gain.
     keep_last_supported: bool = False
+    # The turn search: the method's pose also turned about each of the part's principal axes (through
+    # its centroid) by k x search_step_deg, k = +-1..search_steps; the turn with the most depth pixels
+    # within tau_start, if more than the pose's own, is refined too and the refined pose with more
+    # agreeing pixels kept. A thin part's keypoints lie near its long axis: a fused pose turned 10-30
+    # deg about it still counts as correct, and from there the refinement gives up. 0 = off.
+    search_steps: int = Field(0, ge=0, le=20)
+    search_step_deg: float = Field(8.0, gt=0, le=90)
     # The silhouette term (session 10): every rendered contour pixel is also pulled onto the nearest
     # edge of the view's grey image along the contour's normal, weighted like `edge_weight` mm of
     # depth residual per px. Depth fixes the part along the rays, the outline across them, where the
@@ -103,6 +110,8 @@ class DepthRefineConfig(Section):
     def _band(self) -> DepthRefineConfig:
         if self.tau_end_mm > self.tau_start_mm:
             raise ValueError("tau_end_mm must not exceed tau_start_mm")
+        if self.search_steps * self.search_step_deg > 180:
+            raise ValueError("search_steps x search_step_deg must not exceed 180")
         return self
 
 

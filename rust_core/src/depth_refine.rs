@@ -23,7 +23,7 @@
 use crate::camera::Camera;
 use crate::edges::Gradient;
 use crate::error::{CoreError, Result};
-use crate::geom::{check_pose, exp_so3, Pose};
+use crate::geom::{axis_angle, check_pose, exp_so3, Pose};
 use crate::raster::{self, Instance};
 use nalgebra::{Matrix3, Matrix6, Vector3, Vector6};
 use rayon::prelude::*;
@@ -38,11 +38,14 @@ pub struct DepthView<'a> {
     pub gray: Option<&'a [f32]>,
 }
 
-/// A triangle mesh in the model frame with its face normals.
+/// A triangle mesh in the model frame with its face normals, and its surface's centroid and
+/// principal axes (longest spread first), about which the turn search turns a start.
 pub struct Mesh {
     vertices: Vec<[f64; 3]>,
     faces: Vec<[usize; 3]>,
     normals: Vec<Vector3<f64>>,
+    centroid: Vector3<f64>,
+    axes: [Vector3<f64>; 3],
 }
 
 impl Mesh {
@@ -65,12 +68,43 @@ impl Mesh {
                     .unwrap_or_else(Vector3::zeros)
             })
             .collect();
+        let (centroid, axes) = principal_axes(&vertices, &faces);
         Ok(Mesh {
             vertices,
             faces,
             normals,
+            centroid,
+            axes,
         })
     }
+}
+
+/// The area-weighted centroid and principal axes of a surface (a triangle's second moment is
+/// (a a' + b b' + c c' + s s') / 12 with s = a + b + c). Axes sorted by spread, largest first.
+fn principal_axes(
+    vertices: &[[f64; 3]],
+    faces: &[[usize; 3]],
+) -> (Vector3<f64>, [Vector3<f64>; 3]) {
+    let (mut area, mut first, mut second) = (0.0, Vector3::zeros(), Matrix3::zeros());
+    for f in faces {
+        let [a, b, c] = f.map(|i| Vector3::from(vertices[i]));
+        let w = 0.5 * (b - a).cross(&(c - a)).norm();
+        let s = a + b + c;
+        area += w;
+        first += w * s / 3.0;
+        second += w
+            * (a * a.transpose() + b * b.transpose() + c * c.transpose() + s * s.transpose())
+            / 12.0;
+    }
+    if area <= 0.0 {
+        return (Vector3::zeros(), [Vector3::x(), Vector3::y(), Vector3::z()]);
+    }
+    let mu = first / area;
+    let cov = second / area - mu * mu.transpose();
+    let eig = cov.symmetric_eigen();
+    let mut order = [0, 1, 2];
+    order.sort_by(|&i, &j| eig.eigenvalues[j].total_cmp(&eig.eigenvalues[i]));
+    (mu, order.map(|i| eig.eigenvectors.column(i).into_owned()))
 }
 
 #[derive(Debug, Clone, PartialEq)]
@@ -104,6 +138,12 @@ pub struct DepthRefineParams {
     /// When a narrower band holds fewer than `min_pixels` after a wider one has already moved the
     /// pose, end at that last supported pose (success) instead of returning the start.
     pub keep_last_supported: bool,
+    /// The turn search: the start turned about each principal axis through the centroid by
+    /// k x `search_step_deg`, k = +-1..`search_steps`; the turn with the most depth pixels within
+    /// `tau_start`, if more than the start's, is refined too, and the refined pose with more
+    /// agreeing pixels at the end is kept. 0 steps = off.
+    pub search_steps: usize,
+    pub search_step_deg: f64,
 }
 
 impl Default for DepthRefineParams {
@@ -124,6 +164,8 @@ impl Default for DepthRefineParams {
             edge_occlusion_mm: 5.0,
             edge_sigma_px: 1.0,
             keep_last_supported: false,
+            search_steps: 0,
+            search_step_deg: 8.0,
         }
     }
 }
@@ -143,6 +185,13 @@ impl DepthRefineParams {
         pos(self.edge_reach_px, "edge_reach_px")?;
         pos(self.edge_kernel_px, "edge_kernel_px")?;
         pos(self.edge_occlusion_mm, "edge_occlusion_mm")?;
+        if !(self.search_step_deg > 0.0 && self.search_step_deg * self.search_steps as f64 <= 180.0)
+        {
+            return Err(CoreError::input(
+                "search_step_deg",
+                "must be > 0 with search_steps x search_step_deg <= 180",
+            ));
+        }
         for (v, name) in [
             (self.edge_weight, "edge_weight"),
             (self.edge_min_gradient, "edge_min_gradient"),
@@ -193,6 +242,8 @@ struct Normal {
     sse: f64,
     pixels: usize,
     edges: usize,
+    /// Pixels where the sensor sees past the rendered part by more than the band: it cannot be there.
+    behind: usize,
 }
 
 impl Normal {
@@ -263,7 +314,11 @@ fn accumulate(
             let gi = gy * view.width + gx;
             let z = r.depth[yy * bw + xx] as f64;
             let d = view.depth[gi] as f64;
-            if d.is_nan() || d <= 0.0 || (d - z).abs() >= tau {
+            if d.is_nan() || d <= 0.0 {
+                continue;
+            }
+            if (d - z).abs() >= tau {
+                acc.behind += usize::from(d > z);
                 continue;
             }
             let s = c2w.apply(&view.cam.backproject_cam(gx as f64, gy as f64, d));
@@ -433,6 +488,60 @@ fn refine_one(
     }
 }
 
+/// How well the depth of all views supports the model rendered at `pose`: pixels within `tau`
+/// less pixels where the sensor sees past the part (the turn search's score; pixels a nearer
+/// surface hides say nothing, and the outline only matters once the pose is close).
+fn support(mesh: &Mesh, views: &[DepthView], pose: &Pose, tau: f64, p: &DepthRefineParams) -> i64 {
+    let mut acc = Normal::default();
+    for view in views {
+        accumulate(mesh, view, None, pose, tau, p, &mut acc);
+    }
+    acc.pixels as i64 - acc.behind as i64
+}
+
+/// `pose` turned by `angle` (rad) about the model's `axis` through its centroid.
+fn turned(pose: &Pose, centroid: &Vector3<f64>, axis: &Vector3<f64>, angle: f64) -> Pose {
+    let ra = axis_angle(axis, angle);
+    Pose::new(pose.r * ra, pose.t + pose.r * (centroid - ra * centroid))
+}
+
+/// `refine_one` from the start and, with the turn search on, from its best-supported turn.
+// (a thin part's keypoints lie near its long axis, so a fused pose can be turned tens of degrees
+// about it and still count as correct; from there few pixels agree and the refinement gives up)
+fn refine_searched(
+    mesh: &Mesh,
+    views: &[DepthView],
+    grads: &[Option<Gradient>],
+    start: &Pose,
+    p: &DepthRefineParams,
+) -> Refined {
+    let base = refine_one(mesh, views, grads, start, p);
+    if p.search_steps == 0 {
+        return base;
+    }
+    let step = p.search_step_deg.to_radians();
+    let (mut best, mut best_support) = (None, support(mesh, views, start, p.tau_start, p));
+    for axis in &mesh.axes {
+        for k in 1..=p.search_steps {
+            for sign in [-1.0, 1.0] {
+                let h = turned(start, &mesh.centroid, axis, sign * k as f64 * step);
+                let s = support(mesh, views, &h, p.tau_start, p);
+                if s > best_support {
+                    (best, best_support) = (Some(h), s);
+                }
+            }
+        }
+    }
+    let Some(h) = best else { return base };
+    let alt = refine_one(mesh, views, grads, &h, p);
+    let end = |r: &Refined| support(mesh, views, &r.pose, p.tau_end, p);
+    if alt.success && (!base.success || end(&alt) > end(&base)) {
+        alt
+    } else {
+        base
+    }
+}
+
 /// Refines every pose of `poses` (model-to-world) against the views' depth (and, with
 /// `edge_weight` > 0, their grey images' edges), each on its own.
 pub fn refine_depth(
@@ -481,14 +590,14 @@ pub fn refine_depth(
         .collect();
     Ok(poses
         .par_iter()
-        .map(|start| refine_one(mesh, views, &grads, start, p))
+        .map(|start| refine_searched(mesh, views, &grads, start, p))
         .collect())
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::geom::{axis_angle, rotation_distance};
+    use crate::geom::rotation_distance;
     use crate::synth;
 
     /// Axis-aligned boxes (min, max corners, mm) as one mesh.
@@ -703,6 +812,40 @@ mod tests {
         );
         let err = |p: &Pose| (p.t - truth.t).norm();
         assert!(err(&kept.pose) < 0.8 * err(&start), "{kept:?}");
+    }
+
+    #[test]
+    fn a_start_turned_about_the_long_axis_is_found_by_the_turn_search() {
+        // 40 deg about the L's long axis: too few pixels agree for the refinement (it gives the
+        // start back); one of the search's turns lies within 8 deg of the truth and converges.
+        let mesh = l_part();
+        assert!(mesh.axes[0].x.abs() > 0.95, "{:?}", mesh.axes);
+        let truth = synth::pose(0.7, Vector3::zeros());
+        let cams = synth::cameras(4, Vector3::zeros());
+        let depths: Vec<Vec<f32>> = cams.iter().map(|c| depth_of(&mesh, c, &[truth])).collect();
+        let v = views(&cams, &depths);
+        let start = turned(&truth, &mesh.centroid, &mesh.axes[0], 40f64.to_radians());
+        let p = DepthRefineParams {
+            min_pixels: 3000,
+            ..to_convergence()
+        };
+        let plain = &refine_depth(&mesh, &v, &[start], &p).unwrap()[0];
+        assert!(!plain.success && plain.pose == start, "{plain:?}");
+        let searched = DepthRefineParams {
+            search_steps: 3,
+            ..p
+        };
+        let r = &refine_depth(&mesh, &v, &[start, off(&truth)], &searched).unwrap();
+        assert!(r[0].success, "{:?}", r[0]);
+        assert_near(&r[0], &truth, 0.02, 0.02);
+        // A start the refinement already brings home stays home.
+        assert_near(&r[1], &truth, 0.02, 0.02);
+        let bad = DepthRefineParams {
+            search_step_deg: 0.0,
+            ..searched
+        };
+        let e = refine_depth(&mesh, &v, &[start], &bad).unwrap_err();
+        assert!(e.to_string().contains("search_step_deg"), "{e}");
     }
 
     #[test]

@@ -1025,6 +1025,8 @@ fn refine_depth<'py>(
         edge_occlusion_mm: kw.f64("edge_occlusion_mm", b.edge_occlusion_mm)?,
         edge_sigma_px: kw.f64("edge_sigma_px", b.edge_sigma_px)?,
         keep_last_supported: kw.bool("keep_last_supported", b.keep_last_supported)?,
+        search_steps: kw.usize("search_steps", b.search_steps)?,
+        search_step_deg: kw.f64("search_step_deg", b.search_step_deg)?,
     };
     kw.finish()?;
     let dv: Vec<depth_refine::DepthView> = cams
