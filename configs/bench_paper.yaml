@@ -5,7 +5,8 @@
 # (an interrupted run resumes; a run with another config is refused rather than mixed).
 # Sessions 8 and 9 fine-tuned this preset's network on 56, then 84 training scenes with `binsight
 # train --init` (three rounds, ~40 min each), session 12 this preset's 28-scene network on 56 (77 min),
-# session 13 that one on 84 (52 min): README, "The paper-like benchmark".
+# session 13 that one on 84 (52 min), session 14 that one on 112 (52 min): README, "The paper-like
+# benchmark".
 generate:
   part: bracket
   stereo: {keep_ir: true}   # so bench/bench_stereo.py can re-match the test scenes with other settings
