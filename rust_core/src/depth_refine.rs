@@ -139,9 +139,9 @@ pub struct DepthRefineParams {
     /// pose, end at that last supported pose (success) instead of returning the start.
     pub keep_last_supported: bool,
     /// The turn search: the start turned about each principal axis through the centroid by
-    /// k x `search_step_deg`, k = +-1..`search_steps`; the turn with the most depth pixels within
-    /// `tau_start`, if more than the start's, is refined too, and the refined pose with more
-    /// agreeing pixels at the end is kept. 0 steps = off.
+    /// k x `search_step_deg`, k = +-1..`search_steps`; the turn best supported within `tau_start`
+    /// (`support`: agreeing pixels less see-through ones), if better than the start, is refined
+    /// too, and the refined pose better supported within `tau_end` is kept. 0 steps = off.
     pub search_steps: usize,
     pub search_step_deg: f64,
 }
