@@ -92,9 +92,9 @@ class DepthRefineConfig(Section):
     # within tau_start less those where the sensor sees past the part, if more than the pose's own, is
     # refined too and the refined pose better supported within tau_end kept. A thin part's keypoints
     # lie near its long axis: a fused pose turned 10-30 deg about it still counts as correct, and from
-    # there the refinement gives up. 0 = off: on the 6
-    # tuning scenes (session 14) 3 steps took ours 0.64 mm / 1.88 deg -> 0.62 / 1.81 (same CDR) but the
-    # oracle 0.37 / 0.92 -> 0.42 / 1.19: it moves some right poses too.
+    # there the refinement gives up. 0 = off: on the 6 tuning scenes (session 14) 3 steps took ours
+    # 0.64 mm / 1.88 deg -> 0.62 / 1.81 (same CDR) but the oracle 0.37 / 0.92 -> 0.42 / 1.19: it moves
+    # some right poses too.
     search_steps: int = Field(0, ge=0, le=20)
     search_step_deg: float = Field(8.0, gt=0, le=90)
     # The silhouette term (session 10): every rendered contour pixel is also pulled onto the nearest
