@@ -477,6 +477,31 @@ def test_refine_depth_silhouette_term_fixes_a_sideways_offset_depth_cannot_see()
         rust_core.refine_depth([view], V, F, start, edge_weight=-1.0)
 
 
+def test_the_configs_refinement_brings_home_a_part_with_little_depth_by_its_outline():
+    # A shiny part: stereo finds 3% of it (under 200 depth pixels over 4 views), the grey image
+    # still shows its outline. The default floor (100 pixels) refines it; the old 1000 left it.
+    from trainer.fusion_methods import depth_refine_params
+    from trainer.validate_config import DepthRefineConfig
+
+    V, F = l_part_mesh()
+    Rg, tg = gt_pose(0.8, [0.0, 0.0, 0.0])
+    rng = np.random.default_rng(4)
+    views = []
+    for v in rendered_views(V, F, cameras(4, np.zeros(3)), Rg, tg, 0.3, 0.0, seed=3):
+        seen = v["depth"] > 0
+        gray = np.where(seen, 180.0, 60.0) + rng.normal(0, 3, seen.shape)
+        depth = np.where(seen & (rng.uniform(size=seen.shape) < 0.03), v["depth"], 0).astype(np.float32)
+        views.append({**v, "depth": depth, "gray": gray})
+    R0, t0 = rot([0.3, -0.5, 0.8], math.radians(2.5)) @ Rg, tg + np.array([1.5, -1.2, 1.0])
+    assert add_error(R0, t0, Rg, tg, V) > 2.5
+    (r,) = rust_core.refine_depth(views, V, F, [(R0, t0)], **depth_refine_params(DepthRefineConfig()))
+    assert r["success"] and 100 <= r["pixels"] < 300 and r["edges"] > 500
+    assert add_error(r["R"], r["t"], Rg, tg, V) < 0.1 and rot_err_deg(r["R"], Rg) < 0.3
+    (left,) = rust_core.refine_depth(views, V, F, [(R0, t0)],
+                                     **depth_refine_params(DepthRefineConfig(min_pixels=1000)))
+    assert not left["success"] and np.allclose(left["t"], t0)
+
+
 def test_every_depth_refine_setting_of_the_config_reaches_refine_depth():
     from trainer.fusion_methods import depth_refine_params
     from trainer.validate_config import DepthRefineConfig
