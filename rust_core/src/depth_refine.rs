@@ -140,8 +140,9 @@ pub struct DepthRefineParams {
     pub keep_last_supported: bool,
     /// The turn search: the start turned about each principal axis through the centroid by
     /// k x `search_step_deg`, k = +-1..`search_steps`; the turn best supported within `tau_start`
-    /// (`support`: agreeing pixels less see-through ones), if better than the start, is refined
-    /// too, and the refined pose better supported within `tau_end` is kept. 0 steps = off.
+    /// (`support`: agreeing pixels less see-through ones, and the outline's agreement), if better
+    /// than the start's, is refined too, and the refined pose better supported within `tau_end`
+    /// is kept. 0 steps = off.
     pub search_steps: usize,
     pub search_step_deg: f64,
 }
@@ -244,6 +245,8 @@ struct Normal {
     edges: usize,
     /// Pixels where the sensor sees past the rendered part by more than the band: it cannot be there.
     behind: usize,
+    /// Contour pixels of the silhouette term no nearer surface hides (`edges` of them found an edge).
+    contour: usize,
 }
 
 impl Normal {
@@ -396,6 +399,7 @@ fn accumulate(
             if hidden {
                 continue;
             }
+            acc.contour += 1;
             // The outline lies between this pixel's centre and its outside neighbour's: half a
             // step out on average (a step is 1 px along an axis, up to sqrt 2 across).
             let half = 0.5 * nx.abs().max(ny.abs());
@@ -488,15 +492,25 @@ fn refine_one(
     }
 }
 
-/// How well the depth of all views supports the model rendered at `pose`: pixels within `tau`
-/// less pixels where the sensor sees past the part (the turn search's score; pixels a nearer
-/// surface hides say nothing, and the outline only matters once the pose is close).
-fn support(mesh: &Mesh, views: &[DepthView], pose: &Pose, tau: f64, p: &DepthRefineParams) -> i64 {
+/// How well the views support the model rendered at `pose` (the turn search's score): depth pixels
+/// within `tau` less pixels where the sensor sees past the part and, with the silhouette term,
+/// `edge_weight` x (visible contour pixels on an image edge less those on none). Pixels a nearer
+/// surface hides say nothing. (Depth alone cannot tell a barely-seen part's pose from a turn that
+/// covers its neighbours: the neighbours' depth agrees, their outline does not.)
+fn support(
+    mesh: &Mesh,
+    views: &[DepthView],
+    grads: &[Option<Gradient>],
+    pose: &Pose,
+    tau: f64,
+    p: &DepthRefineParams,
+) -> f64 {
     let mut acc = Normal::default();
-    for view in views {
-        accumulate(mesh, view, None, pose, tau, p, &mut acc);
+    for (view, grad) in views.iter().zip(grads) {
+        accumulate(mesh, view, grad.as_ref(), pose, tau, p, &mut acc);
     }
-    acc.pixels as i64 - acc.behind as i64
+    let outline = 2.0 * acc.edges as f64 - acc.contour as f64;
+    acc.pixels as f64 - acc.behind as f64 + p.edge_weight * outline
 }
 
 /// `pose` turned by `angle` (rad) about the model's `axis` through its centroid.
@@ -520,12 +534,12 @@ fn refine_searched(
         return base;
     }
     let step = p.search_step_deg.to_radians();
-    let (mut best, mut best_support) = (None, support(mesh, views, start, p.tau_start, p));
+    let (mut best, mut best_support) = (None, support(mesh, views, grads, start, p.tau_start, p));
     for axis in &mesh.axes {
         for k in 1..=p.search_steps {
             for sign in [-1.0, 1.0] {
                 let h = turned(start, &mesh.centroid, axis, sign * k as f64 * step);
-                let s = support(mesh, views, &h, p.tau_start, p);
+                let s = support(mesh, views, grads, &h, p.tau_start, p);
                 if s > best_support {
                     (best, best_support) = (Some(h), s);
                 }
@@ -534,7 +548,7 @@ fn refine_searched(
     }
     let Some(h) = best else { return base };
     let alt = refine_one(mesh, views, grads, &h, p);
-    let end = |r: &Refined| support(mesh, views, &r.pose, p.tau_end, p);
+    let end = |r: &Refined| support(mesh, views, grads, &r.pose, p.tau_end, p);
     if alt.success && (!base.success || end(&alt) > end(&base)) {
         alt
     } else {
@@ -929,6 +943,39 @@ mod tests {
         assert!(r.success && r.edges > 150, "{r:?}");
         // (the grey image is the pixel-sampled mask: its stairs along the 17 deg edges cost ~0.1 deg)
         assert_near(r, &truth, 0.1, 0.2);
+    }
+
+    #[test]
+    fn the_outline_tells_a_barely_seen_plate_from_a_turn_onto_the_floor() {
+        // A shiny plate on a floor: stereo finds one pixel in 30 of it and all of the floor. Turned
+        // 20 deg, the plate covers floor that agrees within the wide band, so depth alone prefers
+        // the turn; the outline (the plate's edges in the grey image) prefers the truth.
+        let (plate, cam) = plate_under_a_camera();
+        let floor = boxes(&[([-200.0, -200.0, -12.0], [200.0, 200.0, -2.0])]);
+        let truth = Pose::new(axis_angle(&Vector3::z(), 0.3), Vector3::zeros());
+        let on_plate = depth_of(&plate, &cam, &[truth]);
+        let under = depth_of(&floor, &cam, &[truth]);
+        let depth: Vec<f32> = (0..on_plate.len())
+            .map(|i| match on_plate[i] > 0.0 {
+                true if i % 30 == 0 => on_plate[i],
+                true => 0.0,
+                false => under[i],
+            })
+            .collect();
+        let gray: Vec<f32> = on_plate
+            .iter()
+            .map(|&d| if d > 0.0 { 200.0 } else { 50.0 })
+            .collect();
+        let turn = Pose::new(axis_angle(&Vector3::z(), 0.3 + 20f64.to_radians()), truth.t);
+        let p = DepthRefineParams {
+            edge_weight: 4.0,
+            ..Default::default()
+        };
+        let view = [grey_view(&cam, &depth, &gray)];
+        let grads = [Some(Gradient::new(&gray, 640, 480, p.edge_sigma_px))];
+        let score = |pose: &Pose, g: &[Option<Gradient>]| support(&plate, &view, g, pose, 5.0, &p);
+        assert!(score(&turn, &[None]) > score(&truth, &[None]) + 100.0);
+        assert!(score(&truth, &grads) > score(&turn, &grads) + 100.0);
     }
 
     #[test]
