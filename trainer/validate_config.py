@@ -96,13 +96,15 @@ class DepthRefineConfig(Section):
     # 2.62 deg -> 1.01 / 2.60, pose fusion 1.43 -> 1.38 mm, the oracle 0.37 -> 0.40 mm: no clear gain.
     keep_last_supported: bool = False
     # The turn search: the method's pose also turned about each of the part's principal axes (through
-    # its centroid) by k x search_step_deg, k = +-1..search_steps; the turn with the most depth pixels
-    # within tau_start less those where the sensor sees past the part, if more than the pose's own, is
-    # refined too and the refined pose better supported within tau_end kept. A thin part's keypoints
-    # lie near its long axis: a fused pose turned 10-30 deg about it still counts as correct, and from
-    # there the refinement gives up. 0 = off: on the 6 tuning scenes (session 14) 3 steps took ours
-    # 0.64 mm / 1.88 deg -> 0.62 / 1.81 (same CDR) but the oracle 0.37 / 0.92 -> 0.42 / 1.19: it moves
-    # some right poses too.
+    # its centroid) by k x search_step_deg, k = +-1..search_steps; the turn best supported within
+    # tau_start (depth pixels less those where the sensor sees past the part, plus edge_weight x the
+    # outline's agreement: contour pixels on an image edge less those on none), if better than the
+    # pose's own, is refined too and the refined pose better supported within tau_end kept. A thin
+    # part's keypoints lie near its long axis: a fused pose turned 10-30 deg about it can still count
+    # as correct or just miss, and from there the refinement gives up. 0 = off: on the 12 tuning
+    # scenes (seed 1000 + 3000, session 15) 3 steps found 163 of 167 objects instead of 161 and the
+    # oracle kept all, but ours' mean rose 0.41 -> 0.47 mm (the two it adds are 6-10 mm off); scored
+    # by depth alone (session 14) the oracle lost two.
     search_steps: int = Field(0, ge=0, le=20)
     search_step_deg: float = Field(8.0, gt=0, le=90)
     # The silhouette term (session 10): every rendered contour pixel is also pulled onto the nearest
