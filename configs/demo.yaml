@@ -2,7 +2,8 @@
 # 20 minutes. Images are half the sensor's size so the renders fit the budget; expect a partly trained
 # network (see README), a strong oracle, and the full report. The keypoint net needs ~600 steps before
 # its votes leave the object's centre (the part is nearly 180-degree symmetric from above), so the
-# budget goes to training steps.
+# budget goes to training steps. Sized for a CPU without bf16 (AVX2, fp32 training ~1 step/s, session
+# 15): 14 keypoint and 40 detector epochs took 28 min there (11 min where bf16 autocast runs).
 generate:
   part: bracket
   camera: {width: 320, height: 256, fx: 541.5, fy: 541.5}
@@ -14,8 +15,8 @@ train:
   progress: true
   net: {width: 0.5, full_res_channels: 0, det_width: 0.25}
   data: {det_width: 320, det_height: 256}
-  keypoints: {epochs: 14, batch_size: 16, lr: 3.0e-3, warmup_steps: 100}
-  detector: {epochs: 40, batch_size: 8, lr: 3.0e-3, warmup_steps: 50}
+  keypoints: {epochs: 7, batch_size: 16, lr: 3.0e-3, warmup_steps: 100}
+  detector: {epochs: 16, batch_size: 8, lr: 3.0e-3, warmup_steps: 50}
 validate:
   views_curve: [1, 2, 4]
 demo:
