@@ -72,19 +72,20 @@ class DepthRefineConfig(Section):
     2 mm / 3 deg off it on 6 training scenes of the bench preset (93 objects): depth only, 4
     iterations 0.52 mm / 1.23 deg and 1.09 / 1.92 from the offsets; with edges, 10 iterations 0.25 /
     0.72 and 0.60 / 1.43 (median 0.27 / 0.86); edge_weight 2 or 8 within 0.03 mm of 4.
-    40 iterations, shrink 0.8 and min_pixels 100 (session 15, the tuning scenes, session-14 network,
-    ours' and the oracle's refinements replayed offline): ours 0.64 mm / 1.88 deg -> 0.48 / 1.29, the
-    same 80 of 84 correct. The refinement rarely meets its step tolerance: it crawls, and the parts the
-    stereo barely sees (a few hundred pixels within the band) are carried by their outline once they
-    are refined at all. 20 iterations 0.53 / 1.48, 30 0.49 / 1.36, 60 0.48 / 1.27; shrink 0.5 0.48 /
-    1.35; min_pixels 6 or 300 the same as 100; edge_weight 2 or 8 0.53; 0 (depth only) loses two."""
+    40 iterations and min_pixels 100 (session 15, the tuning scenes, session-14 network, ours' and the
+    oracle's refinements replayed offline): ours 0.64 mm / 1.88 deg -> 0.48 / 1.35, the same 80 of 84
+    correct. The refinement rarely meets its step tolerance: it crawls, and the parts the stereo barely
+    sees (a few hundred pixels within the band) are carried by their outline once they are refined at
+    all. 20 iterations 0.53 / 1.48, 30 0.49 / 1.36, 60 0.48 / 1.27 (shrink 0.8); min_pixels 6 or 300
+    the same as 100; edge_weight 2 or 8 0.53; 0 (depth only) loses two. Shrink 0.8 instead of 0.5 was
+    0.002 mm better there (0.013 on both tuning sets) but drifted the oracle on the synthetic test
+    scenes from 0.14 to 0.47 mm over 40 iterations (test_the_silhouette_term_keeps_the_oracle_...)."""
 
     enabled: bool = True
     iterations: int = Field(40, ge=1, le=200)
     tau_start_mm: float = Field(5.0, gt=0, le=100)
     tau_end_mm: float = Field(2.0, gt=0, le=100)
-    # Slow: the outline's wide kernel (early bands) gets a few iterations to pull a part sideways.
-    shrink: float = Field(0.8, gt=0, le=1)
+    shrink: float = Field(0.5, gt=0, le=1)
     kernel_scale: float = Field(1.0, gt=0, le=10)
     # Fewer pixels within the band over all views: the pose stays as the method left it (a part seen
     # edge-on, or whose depth is mostly missing, is not pulled by a few dozen pixels; a few hundred
