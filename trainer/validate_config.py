@@ -76,10 +76,11 @@ class DepthRefineConfig(Section):
     oracle's refinements replayed offline): ours 0.64 mm / 1.88 deg -> 0.48 / 1.35, the same 80 of 84
     correct. The refinement rarely meets its step tolerance: it crawls, and the parts the stereo barely
     sees (a few hundred pixels within the band) are carried by their outline once they are refined at
-    all. 20 iterations 0.53 / 1.48, 30 0.49 / 1.36, 60 0.48 / 1.27 (shrink 0.8); min_pixels 6 or 300
+    all. At shrink 0.8: 20 iterations 0.53 / 1.48, 30 0.49 / 1.36, 60 0.48 / 1.27; min_pixels 6 or 300
     the same as 100; edge_weight 2 or 8 0.53; 0 (depth only) loses two. Shrink 0.8 instead of 0.5 was
     0.002 mm better there (0.013 on both tuning sets) but drifted the oracle on the synthetic test
-    scenes from 0.14 to 0.47 mm over 40 iterations (test_the_silhouette_term_keeps_the_oracle_...)."""
+    scenes from 0.14 to 0.47 mm over 40 iterations (tests/test_validate_depth.py,
+    test_the_silhouette_term_keeps_the_oracle_within_its_own_error)."""
 
     enabled: bool = True
     iterations: int = Field(40, ge=1, le=200)
