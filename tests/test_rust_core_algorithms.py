@@ -440,6 +440,10 @@ def test_refine_depth_leaves_a_pose_without_depth_and_names_bad_input():
         rust_core.refine_depth(empty, V, F, [(R0, t0)], search_steps=3, search_step_deg=0.0)
     with pytest.raises(ValueError, match="search_step_deg"):
         rust_core.refine_depth(empty, V, F, [(R0, t0)], search_steps=10, search_step_deg=20.0)
+    (r,) = rust_core.refine_depth(empty, V, F, [(R0, t0)], search_steps=3, search_refine_each=True)
+    assert not r["success"] and r["support"] is None
+    with pytest.raises(ValueError, match="search_margin"):
+        rust_core.refine_depth(empty, V, F, [(R0, t0)], search_margin=float("nan"))
     with pytest.raises(ValueError, match="tau_end"):
         rust_core.refine_depth(empty, V, F, [(R0, t0)], tau_start=2.0, tau_end=3.0)
     with pytest.raises(ValueError, match="unknown parameter"):
@@ -485,13 +489,7 @@ def test_the_configs_refinement_brings_home_a_part_with_little_depth_by_its_outl
 
     V, F = l_part_mesh()
     Rg, tg = gt_pose(0.8, [0.0, 0.0, 0.0])
-    rng = np.random.default_rng(4)
-    views = []
-    for v in rendered_views(V, F, cameras(4, np.zeros(3)), Rg, tg, 0.3, 0.0, seed=3):
-        seen = v["depth"] > 0
-        gray = np.where(seen, 180.0, 60.0) + rng.normal(0, 3, seen.shape)
-        depth = np.where(seen & (rng.uniform(size=seen.shape) < 0.03), v["depth"], 0).astype(np.float32)
-        views.append({**v, "depth": depth, "gray": gray})
+    views = shiny_l_part_views(Rg, tg)
     R0, t0 = rot([0.3, -0.5, 0.8], math.radians(2.5)) @ Rg, tg + np.array([1.5, -1.2, 1.0])
     assert add_error(R0, t0, Rg, tg, V) > 2.5
     (r,) = rust_core.refine_depth(views, V, F, [(R0, t0)], **depth_refine_params(DepthRefineConfig()))
@@ -502,15 +500,54 @@ def test_the_configs_refinement_brings_home_a_part_with_little_depth_by_its_outl
     assert not left["success"] and np.allclose(left["t"], t0)
 
 
+def shiny_l_part_views(Rg, tg, seed=4):
+    """4 views of the L part as stereo sees a shiny one: 3% of its depth, its whole outline."""
+    V, F = l_part_mesh()
+    rng = np.random.default_rng(seed)
+    views = []
+    for v in rendered_views(V, F, cameras(4, np.zeros(3)), Rg, tg, 0.3, 0.0, seed=3):
+        seen = v["depth"] > 0
+        gray = np.where(seen, 180.0, 60.0) + rng.normal(0, 3, seen.shape)
+        depth = np.where(seen & (rng.uniform(size=seen.shape) < 0.03), v["depth"], 0).astype(np.float32)
+        views.append({**v, "depth": depth, "gray": gray})
+    return views
+
+
+def test_the_configs_turn_search_brings_home_a_shiny_part_turned_past_the_refinements_reach():
+    # Turned 20-24 deg about its short axes, the part's few depth pixels leave the band and the
+    # refinement gives the pose back; the default search refines its turns and one comes home.
+    from trainer.fusion_methods import depth_refine_params
+    from trainer.validate_config import DepthRefineConfig
+
+    V, F = l_part_mesh()
+    Rg, tg = gt_pose(0.8, [0.0, 0.0, 0.0])
+    views = shiny_l_part_views(Rg, tg)
+    c = V.mean(0)
+    for axis, deg in (([0, 1, 0], 20), ([0, 0, 1], 24)):
+        Ra = rot(axis, math.radians(deg))
+        R0, t0 = Rg @ Ra, tg + Rg @ (c - Ra @ c)
+        (plain,) = rust_core.refine_depth(views, V, F, [(R0, t0)],
+                                          **depth_refine_params(DepthRefineConfig(search_steps=0)))
+        assert not plain["success"] and np.allclose(plain["R"], R0)
+        (r,) = rust_core.refine_depth(views, V, F, [(R0, t0)], **depth_refine_params(DepthRefineConfig()))
+        assert r["success"] and r["support"] is not None
+        assert add_error(r["R"], r["t"], Rg, tg, V) < 0.1 and rot_err_deg(r["R"], Rg) < 0.3
+
+
 def test_every_depth_refine_setting_of_the_config_reaches_refine_depth():
     from trainer.fusion_methods import depth_refine_params
     from trainer.validate_config import DepthRefineConfig
 
-    cfg = DepthRefineConfig(keep_last_supported=True, search_steps=2, search_step_deg=10.0)
+    cfg = DepthRefineConfig(keep_last_supported=True, search_steps=2, search_step_deg=10.0,
+                            search_refine_each=False, search_below_pixels=7, search_rounds=2,
+                            search_margin=3.5, search_iterations=6)
     params = depth_refine_params(cfg)
     assert len(params) == len(DepthRefineConfig.model_fields) - 1  # all but `enabled`
     assert params["keep_last_supported"] is True
     assert (params["search_steps"], params["search_step_deg"]) == (2, 10.0)
+    assert params["search_refine_each"] is False
+    assert [params[k] for k in ("search_below_pixels", "search_rounds", "search_margin",
+                                "search_iterations")] == [7, 2, 3.5, 6]
     with pytest.raises(ValueError, match="search_steps x search_step_deg"):
         DepthRefineConfig(search_steps=10, search_step_deg=20.0)
     V, F = l_part_mesh()

@@ -98,17 +98,31 @@ class DepthRefineConfig(Section):
     # 2.62 deg -> 1.01 / 2.60, pose fusion 1.43 -> 1.38 mm, the oracle 0.37 -> 0.40 mm: no clear gain.
     keep_last_supported: bool = False
     # The turn search: the method's pose also turned about each of the part's principal axes (through
-    # its centroid) by k x search_step_deg, k = +-1..search_steps; the turn best supported within
-    # tau_start (depth pixels less those where the sensor sees past the part, plus edge_weight x the
-    # outline's agreement: contour pixels on an image edge less those on none), if better than the
-    # pose's own, is refined too and the refined pose better supported within tau_end kept. A thin
-    # part's keypoints lie near its long axis: a fused pose turned 10-30 deg about it can still count
-    # as correct or just miss, and from there the refinement gives up. 0 = off: on the 12 tuning
-    # scenes (seed 1000 + 3000, session 15) 3 steps found 163 of 167 objects instead of 161 and the
-    # oracle kept all, but ours' mean rose 0.41 -> 0.47 mm (the two it adds are 6-10 mm off); scored
-    # by depth alone (session 14) the oracle lost two.
-    search_steps: int = Field(0, ge=0, le=20)
+    # its centroid) by k x search_step_deg, k = +-1..search_steps. A thin part's keypoints lie near its
+    # long axis: a fused pose turned 10-30 deg about it can still count as correct or just miss, and
+    # from there the refinement gives up or crawls. Scored by support: depth pixels within the band
+    # less those where the sensor sees past the part, plus edge_weight x the outline's agreement
+    # (contour pixels on an image edge less those on none). Session 15 refined only the turn best
+    # supported before refinement (search_refine_each off): on the 12 tuning scenes (seed 1000 + 3000)
+    # 163 of 167 objects instead of 161, but ours' mean 0.41 -> 0.47 mm, the two it added 6-10 mm off.
+    # Session 16 refines every turn (search_refine_each, below): 163 of 167 and ours' mean 0.424 ->
+    # 0.377 mm / 1.23 -> 1.01 deg (shrink 0.5), the two added 0.8 and 1.1 mm off; the oracle kept all
+    # 167 (0.349 -> 0.382 mm). Margins of 300 / 500 / 1000 support: 0.393 / 0.397 / 0.409 mm.
+    search_steps: int = Field(3, ge=0, le=20)
     search_step_deg: float = Field(8.0, gt=0, le=90)
+    # Refine every turn (not only the best supported before refinement) and keep the refined pose
+    # best supported in the tau_end band, if it beats the start's own refinement by search_margin;
+    # while a turn wins, search again about the winner, up to search_rounds. Each turn runs
+    # search_iterations first (0 = all), the winner the full schedule (all 40 for every turn, one
+    # round: 0.424 mm, a turn refined to the end outscoring the truth by a few hundred). Only where
+    # the start's own refinement ends with fewer than search_below_pixels agreeing pixels (0 =
+    # everywhere): the parts the stereo barely sees, whose outline must carry them (18 turns of 10
+    # iterations a round, each).
+    search_refine_each: bool = True
+    search_below_pixels: int = Field(5000, ge=0)
+    search_rounds: int = Field(3, ge=1, le=10)
+    search_margin: float = Field(0.0, ge=0, le=1e7)
+    search_iterations: int = Field(10, ge=0, le=200)
     # The silhouette term (session 10): every rendered contour pixel is also pulled onto the nearest
     # edge of the view's grey image along the contour's normal, weighted like `edge_weight` mm of
     # depth residual per px. Depth fixes the part along the rays, the outline across them, where the

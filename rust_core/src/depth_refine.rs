@@ -145,6 +145,22 @@ pub struct DepthRefineParams {
     /// is kept. 0 steps = off.
     pub search_steps: usize,
     pub search_step_deg: f64,
+    /// Refine every turn, not only the best-supported one, and keep the refined pose best
+    /// supported within `tau_end` (the start's refinement among them): a turn's support before
+    /// refinement says little when its outline is several px off.
+    pub search_refine_each: bool,
+    /// Search only where the start's refinement ends with fewer agreeing pixels than this (or
+    /// fails): the parts the stereo barely sees, whose pose the outline alone must carry. 0 = always.
+    pub search_below_pixels: usize,
+    /// With `search_refine_each`: while a turn wins, search again about the winner, up to this
+    /// many rounds (a part far off comes home in steps).
+    pub search_rounds: usize,
+    /// With `search_refine_each`: a turn wins only if its support beats the best so far by this
+    /// much (support units: agreeing pixels), so noise in the score does not move a good pose.
+    pub search_margin: f64,
+    /// With `search_refine_each`: iterations each turn is refined for before the scores are
+    /// compared; the winner then runs the full `iterations` from there. 0 = `iterations`.
+    pub search_iterations: usize,
 }
 
 impl Default for DepthRefineParams {
@@ -167,6 +183,11 @@ impl Default for DepthRefineParams {
             keep_last_supported: false,
             search_steps: 0,
             search_step_deg: 8.0,
+            search_refine_each: false,
+            search_below_pixels: 0,
+            search_rounds: 1,
+            search_margin: 0.0,
+            search_iterations: 0,
         }
     }
 }
@@ -186,6 +207,12 @@ impl DepthRefineParams {
         pos(self.edge_reach_px, "edge_reach_px")?;
         pos(self.edge_kernel_px, "edge_kernel_px")?;
         pos(self.edge_occlusion_mm, "edge_occlusion_mm")?;
+        if !(self.search_margin >= 0.0 && self.search_margin.is_finite()) {
+            return Err(CoreError::input(
+                "search_margin",
+                "must be a finite number >= 0",
+            ));
+        }
         if !(self.search_step_deg > 0.0 && self.search_step_deg * self.search_steps as f64 <= 180.0)
         {
             return Err(CoreError::input(
@@ -226,6 +253,8 @@ pub struct Refined {
     /// Contour pixels of the silhouette term with non-zero weight in the last iteration.
     pub edges: usize,
     pub iterations: usize,
+    /// With the turn search: the kept pose's `support` within `tau_end` (None when not searched).
+    pub support: Option<f64>,
 }
 
 fn placed(mesh: &Mesh, pose_c: &Pose) -> Vec<[f64; 3]> {
@@ -447,6 +476,7 @@ fn refine_one(
         rmse: 0.0,
         edges: 0,
         iterations: it,
+        support: None,
     };
     while it < p.iterations {
         let mut acc = Normal::default();
@@ -489,6 +519,7 @@ fn refine_one(
         rmse,
         edges,
         iterations: it,
+        support: None,
     }
 }
 
@@ -530,29 +561,77 @@ fn refine_searched(
     p: &DepthRefineParams,
 ) -> Refined {
     let base = refine_one(mesh, views, grads, start, p);
-    if p.search_steps == 0 {
+    let well_seen =
+        p.search_below_pixels > 0 && base.success && base.pixels >= p.search_below_pixels;
+    if p.search_steps == 0 || well_seen {
         return base;
     }
     let step = p.search_step_deg.to_radians();
-    let (mut best, mut best_support) = (None, support(mesh, views, grads, start, p.tau_start, p));
-    for axis in &mesh.axes {
-        for k in 1..=p.search_steps {
-            for sign in [-1.0, 1.0] {
-                let h = turned(start, &mesh.centroid, axis, sign * k as f64 * step);
-                let s = support(mesh, views, grads, &h, p.tau_start, p);
-                if s > best_support {
-                    (best, best_support) = (Some(h), s);
+    let turns = |from: Pose| {
+        mesh.axes.iter().flat_map(move |axis| {
+            (1..=p.search_steps).flat_map(move |k| {
+                [-1.0, 1.0].map(|sign| turned(&from, &mesh.centroid, axis, sign * k as f64 * step))
+            })
+        })
+    };
+    let end = |r: &Refined| support(mesh, views, grads, &r.pose, p.tau_end, p);
+    if p.search_refine_each {
+        let short = DepthRefineParams {
+            iterations: if p.search_iterations == 0 {
+                p.iterations
+            } else {
+                p.search_iterations.min(p.iterations)
+            },
+            ..p.clone()
+        };
+        let mut best_support = if base.success { end(&base) } else { f64::MIN };
+        let mut best = base;
+        let mut from = *start;
+        for _ in 0..p.search_rounds.max(1) {
+            let mut winner = None;
+            let mut bar = best_support + p.search_margin;
+            for h in turns(from) {
+                let r = refine_one(mesh, views, grads, &h, &short);
+                if r.success {
+                    let s = end(&r);
+                    if s > bar {
+                        (winner, bar) = (Some(r), s);
+                    }
                 }
             }
+            let Some(w) = winner else { break };
+            let done = if short.iterations < p.iterations {
+                refine_one(mesh, views, grads, &w.pose, p)
+            } else {
+                w
+            };
+            let done_support = if done.success { end(&done) } else { f64::MIN };
+            if done_support <= best_support {
+                break;
+            }
+            best_support = done_support;
+            from = done.pose;
+            best = done;
+        }
+        let support = best.success.then_some(best_support);
+        return Refined { support, ..best };
+    }
+    let (mut best, mut best_support) = (None, support(mesh, views, grads, start, p.tau_start, p));
+    for h in turns(*start) {
+        let s = support(mesh, views, grads, &h, p.tau_start, p);
+        if s > best_support {
+            (best, best_support) = (Some(h), s);
         }
     }
-    let Some(h) = best else { return base };
-    let alt = refine_one(mesh, views, grads, &h, p);
-    let end = |r: &Refined| support(mesh, views, grads, &r.pose, p.tau_end, p);
-    if alt.success && (!base.success || end(&alt) > end(&base)) {
-        alt
-    } else {
-        base
+    let scored = |r: Refined| Refined {
+        support: r.success.then(|| end(&r)),
+        ..r
+    };
+    let Some(h) = best else { return scored(base) };
+    let (alt, base) = (scored(refine_one(mesh, views, grads, &h, p)), scored(base));
+    match (alt.support, base.support) {
+        (Some(a), b) if b.is_none_or(|b| a > b) => alt,
+        _ => base,
     }
 }
 
@@ -860,6 +939,69 @@ mod tests {
         };
         let e = refine_depth(&mesh, &v, &[start], &bad).unwrap_err();
         assert!(e.to_string().contains("search_step_deg"), "{e}");
+    }
+
+    #[test]
+    fn refining_every_turn_brings_home_a_start_its_own_refinement_cannot_hold() {
+        // 40 deg about the long axis with a high pixel floor: the refinement gives the start back;
+        // every turn of it is refined for 10 iterations, the best supported runs on and wins.
+        let mesh = l_part();
+        let truth = synth::pose(0.7, Vector3::zeros());
+        let cams = synth::cameras(4, Vector3::zeros());
+        let depths: Vec<Vec<f32>> = cams.iter().map(|c| depth_of(&mesh, c, &[truth])).collect();
+        let v = views(&cams, &depths);
+        let start = turned(&truth, &mesh.centroid, &mesh.axes[0], 40f64.to_radians());
+        let plain = DepthRefineParams {
+            min_pixels: 3000,
+            ..to_convergence()
+        };
+        assert!(!refine_depth(&mesh, &v, &[start], &plain).unwrap()[0].success);
+        let p = DepthRefineParams {
+            search_steps: 3,
+            search_refine_each: true,
+            search_iterations: 10,
+            ..plain.clone()
+        };
+        let near = off(&truth);
+        let r = &refine_depth(&mesh, &v, &[start, near], &p).unwrap();
+        assert_near(&r[0], &truth, 0.02, 0.02);
+        assert!(r[0].support.is_some_and(|s| s > 0.0), "{:?}", r[0]);
+        // A start the refinement brings home stays home.
+        assert_near(&r[1], &truth, 0.02, 0.02);
+        // More rounds only ever keep a better-supported pose.
+        let three = DepthRefineParams {
+            search_rounds: 3,
+            ..p.clone()
+        };
+        let r3 = &refine_depth(&mesh, &v, &[start], &three).unwrap()[0];
+        assert!(r3.support >= r[0].support, "{r3:?}");
+        // A margin no turn can beat leaves the start's own refinement; so does the pixel gate
+        // (a start whose refinement keeps that many pixels is not searched).
+        let own = &refine_depth(&mesh, &v, &[near], &plain).unwrap()[0];
+        for q in [
+            DepthRefineParams {
+                search_margin: 1e9,
+                ..p.clone()
+            },
+            DepthRefineParams {
+                search_below_pixels: own.pixels,
+                ..p.clone()
+            },
+        ] {
+            let kept = &refine_depth(&mesh, &v, &[near], &q).unwrap()[0];
+            assert_eq!(kept.pose, own.pose);
+            assert_eq!(
+                kept.support.is_none(),
+                q.search_below_pixels > 0,
+                "{kept:?}"
+            );
+        }
+        let bad = DepthRefineParams {
+            search_margin: -1.0,
+            ..p
+        };
+        let e = refine_depth(&mesh, &v, &[start], &bad).unwrap_err();
+        assert!(e.to_string().contains("search_margin"), "{e}");
     }
 
     #[test]

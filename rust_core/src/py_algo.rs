@@ -946,7 +946,8 @@ type ViewImages = (Vec<f32>, usize, usize, Option<Vec<f32>>);
 /// (rust_core::depth_refine) and, with edge_weight > 0, the edges of their grey images. `views`:
 /// dicts with cam_K, cam_R_w2c, cam_t_w2c, "depth" (H, W) in mm (0 = none) and optional "gray"
 /// (H, W); `vertices` (N, 3) / `faces` (M, 3): the model mesh; `poses`: (R, t) model-to-world
-/// pairs. One dict per pose: R, t, success, pixels, rmse, edges, iterations.
+/// pairs. One dict per pose: R, t, success, pixels, rmse, edges, iterations and support (the turn
+/// search's score of the kept pose within tau_end; None where no search ran).
 #[pyfunction]
 #[pyo3(signature = (views, vertices, faces, poses, **kwargs))]
 fn refine_depth<'py>(
@@ -1027,6 +1028,11 @@ fn refine_depth<'py>(
         keep_last_supported: kw.bool("keep_last_supported", b.keep_last_supported)?,
         search_steps: kw.usize("search_steps", b.search_steps)?,
         search_step_deg: kw.f64("search_step_deg", b.search_step_deg)?,
+        search_refine_each: kw.bool("search_refine_each", b.search_refine_each)?,
+        search_below_pixels: kw.usize("search_below_pixels", b.search_below_pixels)?,
+        search_rounds: kw.usize("search_rounds", b.search_rounds)?,
+        search_margin: kw.f64("search_margin", b.search_margin)?,
+        search_iterations: kw.usize("search_iterations", b.search_iterations)?,
     };
     kw.finish()?;
     let dv: Vec<depth_refine::DepthView> = cams
@@ -1052,6 +1058,7 @@ fn refine_depth<'py>(
         d.set_item("rmse", r.rmse)?;
         d.set_item("edges", r.edges)?;
         d.set_item("iterations", r.iterations)?;
+        d.set_item("support", r.support)?;
         list.append(d)?;
     }
     Ok(list)
