@@ -907,17 +907,24 @@ mod tests {
         assert!(err(&kept.pose) < 0.8 * err(&start), "{kept:?}");
     }
 
-    #[test]
-    fn a_start_turned_about_the_long_axis_is_found_by_the_turn_search() {
-        // 40 deg about the L's long axis: too few pixels agree for the refinement (it gives the
-        // start back); one of the search's turns lies within 8 deg of the truth and converges.
+    /// The L part seen by 4 cameras (exact depth) and a start turned 40 deg about its long axis.
+    fn l_part_turned_40_deg_about_its_long_axis() -> (Mesh, Pose, Vec<Camera>, Vec<Vec<f32>>, Pose)
+    {
         let mesh = l_part();
         assert!(mesh.axes[0].x.abs() > 0.95, "{:?}", mesh.axes);
         let truth = synth::pose(0.7, Vector3::zeros());
         let cams = synth::cameras(4, Vector3::zeros());
         let depths: Vec<Vec<f32>> = cams.iter().map(|c| depth_of(&mesh, c, &[truth])).collect();
-        let v = views(&cams, &depths);
         let start = turned(&truth, &mesh.centroid, &mesh.axes[0], 40f64.to_radians());
+        (mesh, truth, cams, depths, start)
+    }
+
+    #[test]
+    fn a_start_turned_about_the_long_axis_is_found_by_the_turn_search() {
+        // 40 deg about the L's long axis: too few pixels agree for the refinement (it gives the
+        // start back); one of the search's turns lies within 8 deg of the truth and converges.
+        let (mesh, truth, cams, depths, start) = l_part_turned_40_deg_about_its_long_axis();
+        let v = views(&cams, &depths);
         let p = DepthRefineParams {
             min_pixels: 3000,
             ..to_convergence()
@@ -945,12 +952,8 @@ mod tests {
     fn refining_every_turn_brings_home_a_start_its_own_refinement_cannot_hold() {
         // 40 deg about the long axis with a high pixel floor: the refinement gives the start back;
         // every turn of it is refined for 10 iterations, the best supported runs on and wins.
-        let mesh = l_part();
-        let truth = synth::pose(0.7, Vector3::zeros());
-        let cams = synth::cameras(4, Vector3::zeros());
-        let depths: Vec<Vec<f32>> = cams.iter().map(|c| depth_of(&mesh, c, &[truth])).collect();
+        let (mesh, truth, cams, depths, start) = l_part_turned_40_deg_about_its_long_axis();
         let v = views(&cams, &depths);
-        let start = turned(&truth, &mesh.centroid, &mesh.axes[0], 40f64.to_radians());
         let plain = DepthRefineParams {
             min_pixels: 3000,
             ..to_convergence()
