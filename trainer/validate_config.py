@@ -107,7 +107,8 @@ class DepthRefineConfig(Section):
     # 163 of 167 objects instead of 161, but ours' mean 0.41 -> 0.47 mm, the two it added 6-10 mm off.
     # Session 16 refines every turn (search_refine_each, below): 163 of 167 and ours' mean 0.424 ->
     # 0.377 mm / 1.23 -> 1.01 deg (shrink 0.5), the two added 0.8 and 1.1 mm off; the oracle kept all
-    # 167 (0.349 -> 0.382 mm). Margins of 300 / 500 / 1000 support: 0.393 / 0.397 / 0.409 mm.
+    # 167 (0.349 -> 0.382 mm). Margins of 300 / 500 / 1000 support: 0.393 / 0.397 / 0.409 mm (at 300
+    # the oracle stays at 0.340 mm: the margin for who would rather never move a near-exact pose).
     search_steps: int = Field(3, ge=0, le=20)
     search_step_deg: float = Field(8.0, gt=0, le=90)
     # Refine every turn (not only the best supported before refinement) and keep the refined pose
