@@ -207,12 +207,6 @@ impl DepthRefineParams {
         pos(self.edge_reach_px, "edge_reach_px")?;
         pos(self.edge_kernel_px, "edge_kernel_px")?;
         pos(self.edge_occlusion_mm, "edge_occlusion_mm")?;
-        if !(self.search_margin >= 0.0 && self.search_margin.is_finite()) {
-            return Err(CoreError::input(
-                "search_margin",
-                "must be a finite number >= 0",
-            ));
-        }
         if !(self.search_step_deg > 0.0 && self.search_step_deg * self.search_steps as f64 <= 180.0)
         {
             return Err(CoreError::input(
@@ -224,6 +218,7 @@ impl DepthRefineParams {
             (self.edge_weight, "edge_weight"),
             (self.edge_min_gradient, "edge_min_gradient"),
             (self.edge_sigma_px, "edge_sigma_px"),
+            (self.search_margin, "search_margin"),
         ] {
             if !(v >= 0.0 && v.is_finite()) {
                 return Err(CoreError::input(name, "must be a finite number >= 0"));
@@ -600,12 +595,14 @@ fn refine_searched(
                 }
             }
             let Some(w) = winner else { break };
-            let done = if short.iterations < p.iterations {
-                refine_one(mesh, views, grads, &w.pose, p)
+            // The winner of a shortened schedule runs the full one; otherwise its score stands.
+            let (done, done_support) = if short.iterations < p.iterations {
+                let d = refine_one(mesh, views, grads, &w.pose, p);
+                let s = if d.success { end(&d) } else { f64::MIN };
+                (d, s)
             } else {
-                w
+                (w, bar)
             };
-            let done_support = if done.success { end(&done) } else { f64::MIN };
             if done_support <= best_support {
                 break;
             }
