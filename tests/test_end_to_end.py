@@ -42,3 +42,10 @@ def test_demo_pipeline_runs_writes_bop_results_and_the_oracle_is_right(tmp_path)
     assert set(summary["methods"]) == {"single_view", "pose_fusion", "ours", "oracle"}
     assert summary["evaluated_objects"] > 0
     assert summary["methods"]["oracle"]["correct_detection_rate"] >= 0.95
+    # objects.csv: one row per evaluated object and method, its outcomes those the summary counts
+    lines = (out / "report" / "objects.csv").read_text().splitlines()
+    assert lines[0].split(",")[:5] == ["method", "scene_id", "im_id", "gt_index", "outcome"]
+    for m, s in summary["methods"].items():
+        outcomes = [line.split(",")[4] for line in lines[1:] if line.split(",")[0] == m]
+        assert len(outcomes) == s["n_gt"]
+        assert outcomes.count("green") == round(s["correct_detection_rate"] * s["n_gt"])

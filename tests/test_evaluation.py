@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from trainer.evaluation import Tally, score_scene
+from trainer.evaluation import OBJECT_COLUMNS, Tally, objects_csv, score_scene
 from trainer.fusion_methods import Estimate
 
 
@@ -23,3 +23,27 @@ def test_summary_reports_mean_and_median_error_of_correct_detections():
     assert np.allclose(s["mean_error"]["green"], [np.mean(offsets), 0.0], atol=1e-9)
     assert np.allclose(s["median_error"]["green"], [1.25, 0.0], atol=1e-9)
     assert s["median_error"]["yellow"] is None and s["median_error"]["red"] is None
+
+
+def test_each_evaluated_object_gets_a_row_with_its_place_outcome_and_error():
+    rng = np.random.default_rng(1)
+    points = rng.uniform(-40, 40, size=(500, 3))
+    t_gt = np.array([[0.0, 0, 0], [200, 0, 0], [0, 200, 0]])
+    R_gt = np.repeat(np.eye(3)[None], 3, axis=0)
+    # the first found 2 mm off, the second 30 mm off (coarse), the third not evaluated
+    est = [Estimate(np.eye(3), t_gt[0] + [2.0, 0, 0], 0.9, 0.1, 0.5, 0.9, [0]),
+           Estimate(np.eye(3), t_gt[1] + [30.0, 0, 0], 0.4, 0.3, 0.5, 0.9, [0])]
+    tally = Tally()
+    evaluated = np.array([True, True, False])
+    score_scene(tally, est, R_gt, t_gt, evaluated, points, 130.0, np.eye(4)[None], "add", 0.1, 0.3,
+                {"scene_id": 7}, np.array([4, 5, 9]))
+    score_scene(tally, [], R_gt[:1], t_gt[:1], np.ones(1, bool), points, 130.0, np.eye(4)[None], "add", 0.1, 0.3,
+                {"scene_id": 8})
+    rows = [dict(zip(OBJECT_COLUMNS, line.split(","), strict=True))
+            for line in objects_csv({"ours": tally}).splitlines()[1:]]
+    assert [(r["scene_id"], r["gt_index"], r["outcome"]) for r in rows] == [
+        ("7", "4", "green"), ("7", "5", "yellow"), ("8", "0", "red")]
+    assert abs(float(rows[0]["te_mm"]) - 2.0) < 1e-6 and abs(float(rows[1]["te_mm"]) - 30.0) < 1e-6
+    assert rows[0]["confidence"] == "0.9" and rows[2]["te_mm"] == "" and rows[2]["im_id"] == ""
+    # the rows agree with the summary's tally
+    assert len(rows) == tally.n_gt and tally.outcome == {"green": 1, "yellow": 1, "red": 1}

@@ -22,6 +22,8 @@ class Tally:
     scores: list[float] = field(default_factory=list)  # of estimates not matched to an ignored ground truth
     tp: list[bool] = field(default_factory=list)
     uncertainty: dict[str, list[float]] = field(default_factory=lambda: {"green": [], "yellow": [], "red": []})
+    # One row per evaluated ground truth (see OBJECT_COLUMNS), for who wants to see which parts fail.
+    objects: list[dict] = field(default_factory=list)
 
     def summary(self) -> dict:
         n = max(self.n_gt, 1)
@@ -42,6 +44,25 @@ class Tally:
                          "thresholds": pr["thresholds"].tolist()}
             out["precision_at_recall"] = precision_at_recall(pr["precision"], pr["recall"])
         return out
+
+
+# objects.csv: the estimate matched to each evaluated ground truth (green), else the closest one
+# (yellow / red; errors empty when the method gave none). gt_index: the object's place in scene_gt.
+OBJECT_COLUMNS = ("method", "scene_id", "im_id", "gt_index", "outcome", "te_mm", "re_deg", "confidence", "uncertainty")
+
+
+def objects_csv(tallies: dict[str, Tally]) -> str:
+    """The per-object rows of every method's tally as CSV text (im_id only for single-view)."""
+    def cell(v) -> str:
+        if v is None or (isinstance(v, float) and not np.isfinite(v)):
+            return ""
+        return f"{v:.6g}" if isinstance(v, float) else str(v)
+
+    lines = [",".join(OBJECT_COLUMNS)]
+    for method, t in tallies.items():
+        for row in t.objects:
+            lines.append(",".join(cell({**row, "method": method}.get(c)) for c in OBJECT_COLUMNS))
+    return "\n".join(lines) + "\n"
 
 
 def precision_at_recall(precision: np.ndarray, recall: np.ndarray, levels=(0.1, 0.25, 0.5, 0.75, 0.9)) -> dict:
@@ -65,14 +86,21 @@ def score_scene(
     error_type: str,
     correct_fraction: float,
     coarse_fraction: float,
+    where: dict | None = None,
+    gt_index: np.ndarray | None = None,
 ) -> list[str]:
     """Adds one scene (or one view) to the tally. Returns the outcome of each estimate
-    ('green', 'yellow', 'red' or 'ignored') for drawing."""
+    ('green', 'yellow', 'red' or 'ignored') for drawing. With `where` (e.g. {"scene_id": 3}), each
+    evaluated ground truth also adds a row to `tally.objects`; `gt_index` maps the rows of R_gt to
+    their places in scene_gt (default: the same)."""
     n_eval = int(evaluated.sum())
     tally.n_gt += n_eval
     outcomes = ["red"] * len(estimates)
+    place = (lambda g: int(gt_index[g])) if gt_index is not None else int
     if not estimates:
         tally.outcome["red"] += n_eval
+        if where is not None:
+            tally.objects += [{**where, "gt_index": place(g), "outcome": "red"} for g in np.nonzero(evaluated)[0]]
         return outcomes
     if len(R_gt) == 0:
         for e in estimates:
@@ -109,4 +137,8 @@ def score_scene(
         pe = rust_core.pose_errors(R_est[i], t_est[i], R_gt[g], t_gt[g], model_points, symmetries)
         tally.errors[kind].append((pe["te_sym"], pe["re_sym"]))
         tally.uncertainty[kind].append(estimates[i].uncertainty)
+        if where is not None:
+            tally.objects.append({**where, "gt_index": place(g), "outcome": kind, "te_mm": float(pe["te_sym"]),
+                                  "re_deg": float(pe["re_sym"]), "confidence": float(estimates[i].confidence),
+                                  "uncertainty": float(estimates[i].uncertainty)})
     return outcomes

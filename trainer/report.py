@@ -155,7 +155,8 @@ Depth: {"the renderer's exact depth (validate.depth: ideal)" if summary['depth']
 method {'ends with' if summary['depth_refine'] else 'without'} the depth refinement.</p>
 <table><tr><th></th>{''.join(f'<th>{LABELS[m]}</th>' for m in ms)}</tr>{''.join(rows)}</table>
 <p>green: correct; yellow: closest estimate within the coarse threshold; red: wrong or missed. Errors are the mean
-translation and rotation errors (symmetry-aware) of each class.</p>
+translation and rotation errors (symmetry-aware) of each class; each evaluated object's outcome and errors, per
+method: <a href="objects.csv">objects.csv</a>.</p>
 {''.join(f'<p><img src="{f}"></p>' for f in figs)}
 <h2>Scenes ({method}; outline colour = outcome)</h2>
 {''.join(f'<p>{s}<br><img src="{s}"></p>' for s in sheets)}

@@ -4,7 +4,8 @@ detector -> crops -> keypoint network (onnxruntime) -> rust_core association and
 filtered ICP -> confidence; then ours' second pass (trainer/recrop.py): crops around each estimate in
 the views its group missed, fused again. Single-view, pose-level fusion and the oracle run on the same
 scenes and detections (the oracle on its own ground-truth detections).
-Writes REPORT/results_ours.csv (BOP), REPORT/summary.json and REPORT/index.html with its figures.
+Writes REPORT/results_ours.csv (BOP), REPORT/summary.json, REPORT/objects.csv (each method's outcome and
+errors per evaluated object) and REPORT/index.html with its figures.
 """
 
 from __future__ import annotations
@@ -22,7 +23,7 @@ import rust_core
 from generator import atomic, bop_io
 from generator.config import Config
 from generator.errors import BinsightError
-from trainer.evaluation import Tally, score_scene
+from trainer.evaluation import Tally, objects_csv, score_scene
 from trainer.fusion_methods import (
     Estimate,
     depth_refined,
@@ -169,6 +170,7 @@ def validate(cfg: Config, data: str | Path, run: str | Path | None, out: str | P
         gt_sel = scene.obj_ids == obj_id
         R_gt, t_gt = scene.R_m2w[gt_sel], scene.t_m2w[gt_sel]
         ev_sel = evaluated[gt_sel]
+        gt_places = np.nonzero(gt_sel)[0]
         rng = np.random.default_rng([vc.fusion.seed, scene.scene_id])
         est: dict[str, list[Estimate]] = {}
         outc: dict[str, list[str]] = {}
@@ -204,7 +206,8 @@ def validate(cfg: Config, data: str | Path, run: str | Path | None, out: str | P
                 ev_v = (scene.visib[v] >= vc.min_visib_fract)[gt_sel]
                 score_scene(tallies["single_view"], _confident(per_view[v], vc.min_confidence), R_gt, t_gt, ev_v,
                             obj.points, obj.diameter, obj.symmetries, obj.error_type, vc.correct_fraction,
-                            vc.coarse_fraction)
+                            vc.coarse_fraction, {"scene_id": scene.scene_id, "im_id": scene.views[v].im_id},
+                            gt_places)
         if "oracle" in methods:
             t0 = time.time()
             odets = []
@@ -219,7 +222,7 @@ def validate(cfg: Config, data: str | Path, run: str | Path | None, out: str | P
             if m in est:
                 outc[m] = score_scene(tallies[m], _confident(est[m], vc.min_confidence), R_gt, t_gt, ev_sel,
                                       obj.points, obj.diameter, obj.symmetries, obj.error_type, vc.correct_fraction,
-                                      vc.coarse_fraction)
+                                      vc.coarse_fraction, {"scene_id": scene.scene_id}, gt_places)
         secs["evaluation"] = time.time() - t0
         for k, s in secs.items():
             stage[k] = stage.get(k, 0.0) + s
@@ -248,6 +251,7 @@ def validate(cfg: Config, data: str | Path, run: str | Path | None, out: str | P
         "seconds": stage,
     }
     atomic.write_json(out / "summary.json", summary)
+    atomic.write_text(out / "objects.csv", objects_csv(tallies))
     from trainer.report import write_report
 
     write_report(out, summary, tallies, scenes, data, split, n_views, obj, vc.report_scenes)
