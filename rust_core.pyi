@@ -178,8 +178,11 @@ def refine_depth(
     the silhouette term: edge_weight=0.0 (per contour pixel, px against mm of depth), edge_reach_px=4
     (search along the contour's normal), edge_kernel_px=1.5 (Tukey scale at tau_end, wider by
     tau / tau_end before), edge_min_gradient=3.0, edge_occlusion_mm=5.0 (a contour with measured
-    depth this much nearer is hidden), edge_sigma_px=1.0 (blur before the gradient). One dict per
-    pose: {"R", "t", "success", "pixels", "rmse", "edges", "iterations"}."""
+    depth this much nearer is hidden), edge_sigma_px=1.0 (blur before the gradient); the turn search
+    (off at search_steps=0): search_steps, search_step_deg=8, search_refine_each, search_below_pixels,
+    search_rounds=1, search_margin=0 and search_margin_fraction=0 (a turn must beat the best support
+    by margin + fraction x that support), search_iterations (rust_core DepthRefineParams). One dict
+    per pose: {"R", "t", "success", "pixels", "rmse", "edges", "iterations", "support"}."""
 
 def confidence(
     uncertainty: _Array,

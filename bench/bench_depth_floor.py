@@ -1,16 +1,22 @@
 """How accurate can ICP be on a dataset's depth? The geometry's floor under any network.
 
     .venv/bin/python bench/bench_depth_floor.py --data out/bench_paper/bracket/data [--scenes 4] [--set k=v]
+        [--offset MM DEG ...] [--draws K] [--sensor-only]
 
-For every evaluated object of the test scenes (the validation's rule), starting *at the true pose*,
-on the sensor depth (depth/) and on the ideal depth (depth_gt/):
+For every evaluated object of the test scenes (the validation's rule), starting *at the true pose*
+(and, with --offset, from K starts that far off it: a random shift of MM and a turn of DEG about a
+random axis, seeded per object, the same for every --set), on the sensor depth (depth/) and on the
+ideal depth (depth_gt/):
 - "cloud ICP": the cloud of its ground-truth visible-mask pixels in all views, aligned by the
   pipeline's ICP;
 - "depth refinement": the validation's last step (rust_core.refine_depth, validate.depth_refine)
   on all views' depth and, unless `--set validate.depth_refine.edge_weight=0`, their RGB edges.
 Where each ends is the error that perfect detections, masks and keypoints would still get from that
 step on that sensor: the mean translation / rotation error of correct detections (issue 7's 0.5 mm
-/ 2 deg) is bounded by it, whatever the network.
+/ 2 deg) is bounded by it, whatever the network. From an offset, where it ends says whether the
+step brings a fusion's typical error home or moves a near-right pose away: split by how much depth
+agrees with the true pose (the refinement's pixels from there), since the parts the stereo barely
+sees are where it cannot tell.
 """
 
 from __future__ import annotations
@@ -37,12 +43,37 @@ def object_cloud(scene, g: int, depth_of) -> np.ndarray:
     return np.concatenate(out) if out else np.zeros((0, 3))
 
 
+def _axis_angle(axis: np.ndarray, angle: float) -> np.ndarray:
+    k = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
+    return np.eye(3) + np.sin(angle) * k + (1 - np.cos(angle)) * k @ k
+
+
+def offset_starts(R: np.ndarray, t: np.ndarray, centre: np.ndarray, mm: float, deg: float, draws: int,
+                  seed: list[int]) -> list[tuple[np.ndarray, np.ndarray]]:
+    """`draws` poses MM from (R, t) and turned DEG about a random axis through the part's centre."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for _ in range(draws):
+        a, d = rng.normal(size=3), rng.normal(size=3)
+        Ra = _axis_angle(a / np.linalg.norm(a), np.radians(deg))
+        c = R @ centre + t  # the centre stays put under the turn; then the shift
+        out.append((Ra @ R, Ra @ (t - c) + c + mm * d / np.linalg.norm(d)))
+    return out
+
+
+BUCKETS = ((0, 1000, "< 1000 px"), (1000, 5000, "1000-5000 px"), (5000, 10**9, ">= 5000 px"))
+
+
 def main() -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("--data", required=True)
     ap.add_argument("--config", default=None)
     ap.add_argument("--scenes", type=int, default=0, help="0 = all test scenes")
     ap.add_argument("--set", dest="sets", action="append", default=[], help="config override, k=v")
+    ap.add_argument("--offset", nargs=2, type=float, action="append", default=[], metavar=("MM", "DEG"),
+                    help="also start this far off the truth (repeatable)")
+    ap.add_argument("--draws", type=int, default=4, help="starts per object and offset")
+    ap.add_argument("--sensor-only", action="store_true", help="skip the ideal depth")
     args = ap.parse_args()
     vc = load_config(args.config, args.sets).validation
     obj = load_object(Path(args.data), 1, None, vc.error)
@@ -52,6 +83,12 @@ def main() -> int:
         "sensor depth": lambda sc, v: sc.depth_mm(v),
         "ideal depth": lambda sc, v: bop_io.read_exr(bop_io.depth_gt_path(sc.dir, sc.views[v].im_id)),
     }
+    if args.sensor_only:
+        del sources["ideal depth"]
+    centre = np.asarray(obj.mesh.vertices).mean(axis=0)
+    offsets = [tuple(o) for o in args.offset]
+    # per offset and depth-agreement bucket: (te, re, correct at 0.1 d)
+    moved: dict[tuple, list[tuple[float, float, bool]]] = {}
     refine = depth_refine_params(vc.depth_refine)
     mesh = (np.asarray(obj.mesh.vertices), np.asarray(obj.mesh.faces))
     steps = ("cloud ICP", "depth refinement")
@@ -64,6 +101,21 @@ def main() -> int:
             views = refine_views(sc.cameras(), [depth_of(sc, v) for v in range(len(sc.views))],
                                  [sc.gray(v) for v in range(len(sc.views))])
             refined = rust_core.refine_depth(views, *mesh, truths, **refine)
+            if name == "sensor depth" and offsets:
+                seen = [ref["pixels"] if ref["success"] else 0 for ref in refined]
+                for mm, deg in offsets:
+                    starts = [s for g in evaluated for s in offset_starts(
+                        sc.R_m2w[g], sc.t_m2w[g], centre, mm, deg, args.draws, [sc.scene_id, int(g)])]
+                    ends = rust_core.refine_depth(views, *mesh, starts, **refine)
+                    for i, end in enumerate(ends):
+                        j = i // args.draws
+                        g = evaluated[j]
+                        e = rust_core.pose_errors(end["R"], end["t"], sc.R_m2w[g], sc.t_m2w[g], obj.points,
+                                                  obj.symmetries)
+                        err = e["adi"] if obj.error_type == "adi" else e["add"]
+                        bucket = next(b for lo, hi, b in BUCKETS if lo <= seen[j] < hi)
+                        moved.setdefault((mm, deg, bucket), []).append(
+                            (e["te_sym"], e["re_sym"], err < vc.correct_fraction * obj.diameter))
             for g, ref in zip(evaluated, refined, strict=True):
                 ends = {"depth refinement": (ref["R"], ref["t"])}
                 cloud = object_cloud(sc, int(g), depth_of)
@@ -81,6 +133,19 @@ def main() -> int:
         if len(a):
             print(f"{step:<18}{name:<14}{len(a):>8}{a[:, 0].mean():>9.2f}{np.median(a[:, 0]):>8.2f}"
                   f"{a[:, 1].mean():>9.2f}{np.median(a[:, 1]):>8.2f}")
+    if moved:
+        print(f"\nFrom starts off the truth, depth refinement on the sensor depth, {args.draws} starts per object;"
+              " objects split by the depth pixels agreeing at the true pose")
+        print(f"{'start (mm, deg)':<17}{'seen by':<14}{'starts':>7}{'correct':>9}{'te mean':>9}{'te med':>8}"
+              f"{'re mean':>9}{'re med':>8}{'te >2mm':>9}")
+        for mm, deg in offsets:
+            for key in [(mm, deg, b) for *_, b in BUCKETS] + [(mm, deg, "all")]:
+                rows_ = [r for k, v in moved.items() if k[:2] == (mm, deg) and key[2] in (k[2], "all") for r in v]
+                if rows_:
+                    a = np.asarray(rows_, float)
+                    print(f"{f'{mm:g}, {deg:g}':<17}{key[2]:<14}{len(a):>7}{100 * a[:, 2].mean():>8.1f}%"
+                          f"{a[:, 0].mean():>9.2f}{np.median(a[:, 0]):>8.2f}{a[:, 1].mean():>9.2f}"
+                          f"{np.median(a[:, 1]):>8.2f}{int((a[:, 0] > 2).sum()):>9}")
     return 0
 
 

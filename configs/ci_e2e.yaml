@@ -20,3 +20,5 @@ validate:
 demo:
   train_scenes: 3
   test_scenes: 2
+  # one fine-tune on a grown training set, so the recipe of the benchmark's network runs in CI
+  fine_tunes: [{train_scenes: 4, keypoint_epochs: 1, detector_epochs: 1}]

@@ -25,8 +25,15 @@ def test_demo_pipeline_runs_writes_bop_results_and_the_oracle_is_right(tmp_path)
     )
     assert r.returncode == 0, r.stderr[-3000:]
     assert "oracle" in r.stdout and "report:" in r.stdout
-    for f in ("keypoints.onnx", "detector.onnx", "model_card.json"):
-        assert (out / "run" / f).is_file()
+    for run in ("run", "run_ft1"):
+        for f in ("keypoints.onnx", "detector.onnx", "model_card.json"):
+            assert (out / run / f).is_file()
+    # the fine-tune started from the first run, on the grown training set, and is the one validated
+    assert len([p for p in (out / "data" / "train_pbr").iterdir() if p.name.isdigit()]) == 4
+    assert f"initialised from {out / 'run'}" in r.stdout
+    ft = json.loads((out / "run_ft1" / "config.json").read_text())
+    assert ft["train"]["keypoints"]["epochs"] == 1 and ft["train"]["detector"]["epochs"] == 1
+    assert f"validating {out / 'run_ft1'}" in r.stdout
     csv = out / "report" / "results_ours.csv"
     rows_py = bop_io.read_results_csv(csv)
     rows_rs = rust_core.read_results_csv(csv)

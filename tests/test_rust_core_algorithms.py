@@ -540,14 +540,14 @@ def test_every_depth_refine_setting_of_the_config_reaches_refine_depth():
 
     cfg = DepthRefineConfig(keep_last_supported=True, search_steps=2, search_step_deg=10.0,
                             search_refine_each=False, search_below_pixels=7, search_rounds=2,
-                            search_margin=3.5, search_iterations=6)
+                            search_margin=3.5, search_margin_fraction=0.25, search_iterations=6)
     params = depth_refine_params(cfg)
     assert len(params) == len(DepthRefineConfig.model_fields) - 1  # all but `enabled`
     assert params["keep_last_supported"] is True
     assert (params["search_steps"], params["search_step_deg"]) == (2, 10.0)
     assert params["search_refine_each"] is False
     assert [params[k] for k in ("search_below_pixels", "search_rounds", "search_margin",
-                                "search_iterations")] == [7, 2, 3.5, 6]
+                                "search_margin_fraction", "search_iterations")] == [7, 2, 3.5, 0.25, 6]
     with pytest.raises(ValueError, match="search_steps x search_step_deg"):
         DepthRefineConfig(search_steps=10, search_step_deg=20.0)
     V, F = l_part_mesh()

@@ -1,5 +1,6 @@
 """`binsight demo`: the whole job on an embedded part, end to end, in resumable steps:
-generate a training set and a test set, train, export, validate with the baselines."""
+generate a training set and a test set, train, export, (fine-tune on more scenes,) validate with the
+baselines."""
 
 from __future__ import annotations
 
@@ -8,6 +9,21 @@ from pathlib import Path
 
 from generator.config import Config
 from generator.generate import generate
+
+
+def _train_once(data: Path, run: Path, cfg: Config, init: Path | None) -> None:
+    """Trains `run` unless it has finished; a killed run picks up where its last checkpoint left it.
+    (A finished run is not resumed: a later fine-tune may have added scenes since, and a resumed run
+    refuses a changed dataset.)"""
+    from trainer.export import export_run
+    from trainer.train import CHECKPOINT, load_checkpoint, train
+
+    if not (run / CHECKPOINT).exists():
+        train(data, run, cfg, init=init)
+    elif not load_checkpoint(run).get("finished"):
+        train(data, run, cfg, resume=True)
+    elif not (run / "model_card.json").exists():  # killed while exporting (the card is written last)
+        export_run(run)
 
 
 def run_demo(cfg: Config, out: str | Path, log=print) -> dict:
@@ -25,14 +41,24 @@ def run_demo(cfg: Config, out: str | Path, log=print) -> dict:
     generate(test_cfg, data, "test", preview=True)
     times["generate test"] = time.time() - t
     t = time.time()
-    from trainer.train import train
-
-    # A killed demo picks its training up where the last checkpoint left it.
-    train(data, run, cfg, resume=(run / "checkpoint.pt").exists())
+    _train_once(data, run, cfg, None)
     times["train + export"] = time.time() - t
+    for i, ft in enumerate(cfg.demo.fine_tunes, 1):
+        t = time.time()
+        train_cfg.generate.scenes = ft.train_scenes
+        generate(train_cfg, data, "train_pbr")
+        times[f"generate train_pbr to {ft.train_scenes}"] = time.time() - t
+        t = time.time()
+        ft_cfg = cfg.model_copy(deep=True)
+        ft_cfg.train.keypoints.epochs, ft_cfg.train.keypoints.lr = ft.keypoint_epochs, ft.keypoint_lr
+        ft_cfg.train.detector.epochs, ft_cfg.train.detector.lr = ft.detector_epochs, ft.detector_lr
+        init, run = run, out / f"run_ft{i}"
+        _train_once(data, run, ft_cfg, init)
+        times[f"fine-tune {i} + export"] = time.time() - t
     t = time.time()
     from trainer.validate import validate
 
+    log(f"validating {run}")
     summary = validate(cfg, data, run, report, split="test", baselines=True)
     times["validate"] = time.time() - t
     log("time per step: " + ", ".join(f"{k} {v / 60:.1f} min" for k, v in times.items())

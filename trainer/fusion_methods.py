@@ -102,7 +102,8 @@ def depth_refine_params(cfg: DepthRefineConfig) -> dict:
             "keep_last_supported": cfg.keep_last_supported, "search_steps": cfg.search_steps,
             "search_step_deg": cfg.search_step_deg, "search_refine_each": cfg.search_refine_each,
             "search_below_pixels": cfg.search_below_pixels, "search_rounds": cfg.search_rounds,
-            "search_margin": cfg.search_margin, "search_iterations": cfg.search_iterations}
+            "search_margin": cfg.search_margin, "search_margin_fraction": cfg.search_margin_fraction,
+            "search_iterations": cfg.search_iterations}
 
 
 def refine_views(cameras: list[dict], depths: list[np.ndarray], grays: list[np.ndarray] | None) -> list[dict]:

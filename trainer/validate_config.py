@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 from typing import Literal
 
 from pydantic import Field, model_validator
@@ -123,6 +124,8 @@ class DepthRefineConfig(Section):
     search_below_pixels: int = Field(5000, ge=0)
     search_rounds: int = Field(3, ge=1, le=10)
     search_margin: float = Field(0.0, ge=0, le=1e7)
+    # ... and by this fraction of the best support so far (the score's error grows with its pixels).
+    search_margin_fraction: float = Field(0.0, ge=0, le=10)
     search_iterations: int = Field(10, ge=0, le=200)
     # The silhouette term (session 10): every rendered contour pixel is also pulled onto the nearest
     # edge of the view's grey image along the contour's normal, weighted like `edge_weight` mm of
@@ -181,8 +184,29 @@ class ValidateConfig(Section):
         return self
 
 
+class FineTuneConfig(Section):
+    """One fine-tune of the demo's network (`binsight train --init` of the run before it): more
+    training scenes of the same config and seed, fewer epochs at a lower rate."""
+
+    train_scenes: int = Field(ge=1, le=100_000)  # all of them, the earlier runs' scenes included
+    keypoint_epochs: int = Field(ge=0, le=10_000)
+    keypoint_lr: float = Field(1e-3, gt=0.0, le=1.0)
+    detector_epochs: int = Field(0, ge=0, le=10_000)  # 0 = keep the earlier run's detector
+    detector_lr: float = Field(1e-3, gt=0.0, le=1.0)
+
+
 class DemoConfig(Section):
     """`binsight demo`: sizes of the end-to-end run on an embedded part."""
 
     train_scenes: int = Field(12, ge=1, le=100_000)
     test_scenes: int = Field(3, ge=1, le=100_000)
+    # Fine-tunes after the first training, in order (OUT/run_ft1, run_ft2, ...); the last is validated.
+    # The network a long recipe reaches on a CPU in resumable steps, each on a growing training set.
+    fine_tunes: list[FineTuneConfig] = []
+
+    @model_validator(mode="after")
+    def _growing(self) -> DemoConfig:
+        sizes = [self.train_scenes, *(f.train_scenes for f in self.fine_tunes)]
+        if any(b < a for a, b in itertools.pairwise(sizes)):
+            raise ValueError(f"fine_tunes' train_scenes must not shrink: {sizes}")
+        return self

@@ -158,6 +158,9 @@ pub struct DepthRefineParams {
     /// With `search_refine_each`: a turn wins only if its support beats the best so far by this
     /// much (support units: agreeing pixels), so noise in the score does not move a good pose.
     pub search_margin: f64,
+    /// With `search_refine_each`: and by this fraction of the best support so far (the score's
+    /// error grows with the pixels behind it: a shiny part's biased depth, not counting noise).
+    pub search_margin_fraction: f64,
     /// With `search_refine_each`: iterations each turn is refined for before the scores are
     /// compared; the winner then runs the full `iterations` from there. 0 = `iterations`.
     pub search_iterations: usize,
@@ -187,6 +190,7 @@ impl Default for DepthRefineParams {
             search_below_pixels: 0,
             search_rounds: 1,
             search_margin: 0.0,
+            search_margin_fraction: 0.0,
             search_iterations: 0,
         }
     }
@@ -219,6 +223,7 @@ impl DepthRefineParams {
             (self.edge_min_gradient, "edge_min_gradient"),
             (self.edge_sigma_px, "edge_sigma_px"),
             (self.search_margin, "search_margin"),
+            (self.search_margin_fraction, "search_margin_fraction"),
         ] {
             if !(v >= 0.0 && v.is_finite()) {
                 return Err(CoreError::input(name, "must be a finite number >= 0"));
@@ -584,7 +589,11 @@ fn refine_searched(
         let mut from = *start;
         for _ in 0..p.search_rounds.max(1) {
             let mut winner = None;
-            let mut bar = best_support + p.search_margin;
+            let mut bar = if best_support == f64::MIN {
+                f64::MIN // the start's own refinement failed: any supported turn wins
+            } else {
+                best_support + p.search_margin + p.search_margin_fraction * best_support.abs()
+            };
             for h in turns(from) {
                 let r = refine_one(mesh, views, grads, &h, &short);
                 if r.success {
@@ -984,6 +993,10 @@ mod tests {
                 ..p.clone()
             },
             DepthRefineParams {
+                search_margin_fraction: 1e6,
+                ..p.clone()
+            },
+            DepthRefineParams {
                 search_below_pixels: own.pixels,
                 ..p.clone()
             },
@@ -996,12 +1009,32 @@ mod tests {
                 "{kept:?}"
             );
         }
-        let bad = DepthRefineParams {
-            search_margin: -1.0,
-            ..p
+        // A margin in proportion to the support never blocks a start whose own refinement failed.
+        let proportional = DepthRefineParams {
+            search_margin_fraction: 1e6,
+            ..p.clone()
         };
-        let e = refine_depth(&mesh, &v, &[start], &bad).unwrap_err();
-        assert!(e.to_string().contains("search_margin"), "{e}");
+        let home = &refine_depth(&mesh, &v, &[start], &proportional).unwrap()[0];
+        assert_near(home, &truth, 0.02, 0.02);
+        for (bad, field) in [
+            (
+                DepthRefineParams {
+                    search_margin: -1.0,
+                    ..p.clone()
+                },
+                "search_margin",
+            ),
+            (
+                DepthRefineParams {
+                    search_margin_fraction: f64::NAN,
+                    ..p
+                },
+                "search_margin_fraction",
+            ),
+        ] {
+            let e = refine_depth(&mesh, &v, &[start], &bad).unwrap_err();
+            assert!(e.to_string().contains(field), "{e}");
+        }
     }
 
     #[test]

@@ -1032,6 +1032,7 @@ fn refine_depth<'py>(
         search_below_pixels: kw.usize("search_below_pixels", b.search_below_pixels)?,
         search_rounds: kw.usize("search_rounds", b.search_rounds)?,
         search_margin: kw.f64("search_margin", b.search_margin)?,
+        search_margin_fraction: kw.f64("search_margin_fraction", b.search_margin_fraction)?,
         search_iterations: kw.usize("search_iterations", b.search_iterations)?,
     };
     kw.finish()?;
