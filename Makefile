@@ -74,8 +74,10 @@ BENCH_DATA := out/bench_paper/bracket/data
 bench: bench-deps
 	@for b in bench_trainer bench_icp bench_fusion bench_generate bench_paper; do \
 	  echo "== bench/$$b.py"; $(PY) bench/$$b.py || exit 1; done
-	@for b in bench_depth_floor bench_stereo; do \
-	  echo "== bench/$$b.py --data $(BENCH_DATA)"; $(PY) bench/$$b.py --data $(BENCH_DATA) || exit 1; done
+	@echo "== bench/bench_depth_floor.py --data $(BENCH_DATA) --offset 2 3 --offset 4 8"
+	@$(PY) bench/bench_depth_floor.py --data $(BENCH_DATA) --offset 2 3 --offset 4 8
+	@echo "== bench/bench_stereo.py --data $(BENCH_DATA)"
+	@$(PY) bench/bench_stereo.py --data $(BENCH_DATA)
 
 clean:
 	rm -rf $(VENV) target out

@@ -1,7 +1,7 @@
 """How accurate can ICP be on a dataset's depth? The geometry's floor under any network.
 
     .venv/bin/python bench/bench_depth_floor.py --data out/bench_paper/bracket/data [--scenes 4] [--set k=v]
-        [--offset MM DEG ...] [--draws K] [--sensor-only]
+        [--offset MM DEG ...] [--draws K] [--below PIXELS] [--sensor-only]
 
 For every evaluated object of the test scenes (the validation's rule), starting *at the true pose*
 (and, with --offset, from K starts that far off it: a random shift of MM and a turn of DEG about a
@@ -74,6 +74,8 @@ def main() -> int:
                     help="also start this far off the truth (repeatable)")
     ap.add_argument("--draws", type=int, default=4, help="starts per object and offset")
     ap.add_argument("--sensor-only", action="store_true", help="skip the ideal depth")
+    ap.add_argument("--below", type=int, default=10**9,
+                    help="offset starts only for parts seen by fewer depth pixels than this")
     args = ap.parse_args()
     vc = load_config(args.config, args.sets).validation
     obj = load_object(Path(args.data), 1, None, vc.error)
@@ -102,18 +104,21 @@ def main() -> int:
                                  [sc.gray(v) for v in range(len(sc.views))])
             refined = rust_core.refine_depth(views, *mesh, truths, **refine)
             if name == "sensor depth" and offsets:
-                seen = [ref["pixels"] if ref["success"] else 0 for ref in refined]
+                # How well the stereo sees each part: the plain refinement's pixels from the truth (the
+                # same whatever the search settings).
+                plain = rust_core.refine_depth(views, *mesh, truths, **{**refine, "search_steps": 0})
+                seen = {int(g): r["pixels"] if r["success"] else 0 for g, r in zip(evaluated, plain, strict=True)}
+                chosen = [int(g) for g in evaluated if seen[int(g)] < args.below]
                 for mm, deg in offsets:
-                    starts = [s for g in evaluated for s in offset_starts(
-                        sc.R_m2w[g], sc.t_m2w[g], centre, mm, deg, args.draws, [sc.scene_id, int(g)])]
-                    ends = rust_core.refine_depth(views, *mesh, starts, **refine)
+                    starts = [s for g in chosen for s in offset_starts(
+                        sc.R_m2w[g], sc.t_m2w[g], centre, mm, deg, args.draws, [sc.scene_id, g])]
+                    ends = rust_core.refine_depth(views, *mesh, starts, **refine) if starts else []
                     for i, end in enumerate(ends):
-                        j = i // args.draws
-                        g = evaluated[j]
+                        g = chosen[i // args.draws]
                         e = rust_core.pose_errors(end["R"], end["t"], sc.R_m2w[g], sc.t_m2w[g], obj.points,
                                                   obj.symmetries)
                         err = e["adi"] if obj.error_type == "adi" else e["add"]
-                        bucket = next(b for lo, hi, b in BUCKETS if lo <= seen[j] < hi)
+                        bucket = next(b for lo, hi, b in BUCKETS if lo <= seen[g] < hi)
                         moved.setdefault((mm, deg, bucket), []).append(
                             (e["te_sym"], e["re_sym"], err < vc.correct_fraction * obj.diameter))
             for g, ref in zip(evaluated, refined, strict=True):
@@ -135,7 +140,7 @@ def main() -> int:
                   f"{a[:, 1].mean():>9.2f}{np.median(a[:, 1]):>8.2f}")
     if moved:
         print(f"\nFrom starts off the truth, depth refinement on the sensor depth, {args.draws} starts per object;"
-              " objects split by the depth pixels agreeing at the true pose")
+              " objects split by the depth pixels agreeing at the true pose (refined there without the turn search)")
         print(f"{'start (mm, deg)':<17}{'seen by':<14}{'starts':>7}{'correct':>9}{'te mean':>9}{'te med':>8}"
               f"{'re mean':>9}{'re med':>8}{'te >2mm':>9}")
         for mm, deg in offsets:
