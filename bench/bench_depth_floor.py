@@ -138,17 +138,20 @@ def main() -> int:
         if len(a):
             print(f"{step:<18}{name:<14}{len(a):>8}{a[:, 0].mean():>9.2f}{np.median(a[:, 0]):>8.2f}"
                   f"{a[:, 1].mean():>9.2f}{np.median(a[:, 1]):>8.2f}")
+    if offsets and not moved:
+        print(f"\nNo offset starts: no evaluated part is seen by fewer than {args.below} depth pixels")
     if moved:
         print(f"\nFrom starts off the truth, depth refinement on the sensor depth, {args.draws} starts per object;"
               " objects split by the depth pixels agreeing at the true pose (refined there without the turn search)")
         print(f"{'start (mm, deg)':<17}{'seen by':<14}{'starts':>7}{'correct':>9}{'te mean':>9}{'te med':>8}"
               f"{'re mean':>9}{'re med':>8}{'te >2mm':>9}")
         for mm, deg in offsets:
-            for key in [(mm, deg, b) for *_, b in BUCKETS] + [(mm, deg, "all")]:
-                rows_ = [r for k, v in moved.items() if k[:2] == (mm, deg) and key[2] in (k[2], "all") for r in v]
-                if rows_:
-                    a = np.asarray(rows_, float)
-                    print(f"{f'{mm:g}, {deg:g}':<17}{key[2]:<14}{len(a):>7}{100 * a[:, 2].mean():>8.1f}%"
+            groups = {b: moved.get((mm, deg, b), []) for *_, b in BUCKETS}
+            groups["all"] = [r for v in groups.values() for r in v]
+            for bucket, ends in groups.items():
+                if ends:
+                    a = np.asarray(ends, float)
+                    print(f"{f'{mm:g}, {deg:g}':<17}{bucket:<14}{len(a):>7}{100 * a[:, 2].mean():>8.1f}%"
                           f"{a[:, 0].mean():>9.2f}{np.median(a[:, 0]):>8.2f}{a[:, 1].mean():>9.2f}"
                           f"{np.median(a[:, 1]):>8.2f}{int((a[:, 0] > 2).sum()):>9}")
     return 0
