@@ -30,6 +30,7 @@ import numpy as np
 import rust_core
 from generator import bop_io
 from generator.config import load_config
+from generator.symmetry import rotation
 from trainer.fusion_methods import depth_refine_params, fusion_params, refine_views
 from trainer.test_scenes import load_scene, scene_dirs
 from trainer.validate import load_object
@@ -43,11 +44,6 @@ def object_cloud(scene, g: int, depth_of) -> np.ndarray:
     return np.concatenate(out) if out else np.zeros((0, 3))
 
 
-def _axis_angle(axis: np.ndarray, angle: float) -> np.ndarray:
-    k = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
-    return np.eye(3) + np.sin(angle) * k + (1 - np.cos(angle)) * k @ k
-
-
 def offset_starts(R: np.ndarray, t: np.ndarray, centre: np.ndarray, mm: float, deg: float, draws: int,
                   seed: list[int]) -> list[tuple[np.ndarray, np.ndarray]]:
     """`draws` poses MM from (R, t) and turned DEG about a random axis through the part's centre."""
@@ -55,7 +51,7 @@ def offset_starts(R: np.ndarray, t: np.ndarray, centre: np.ndarray, mm: float, d
     out = []
     for _ in range(draws):
         a, d = rng.normal(size=3), rng.normal(size=3)
-        Ra = _axis_angle(a / np.linalg.norm(a), np.radians(deg))
+        Ra = rotation(a, np.radians(deg))
         c = R @ centre + t  # the centre stays put under the turn; then the shift
         out.append((Ra @ R, Ra @ (t - c) + c + mm * d / np.linalg.norm(d)))
     return out

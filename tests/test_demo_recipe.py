@@ -47,4 +47,3 @@ def test_a_fine_tune_on_fewer_scenes_than_the_run_before_is_refused_naming_the_f
     with pytest.raises(BinsightError) as e:
         load_config(None, ["demo.fine_tunes=[{train_scenes: 40}]"])
     assert "demo.fine_tunes.0.keypoint_epochs" in str(e.value)
-
