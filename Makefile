@@ -69,8 +69,11 @@ bench-deps: $(STAMPS)/ext
 	done
 	$(PY) -m pip install --quiet --no-cache-dir "open3d==0.20.0" "small-gicp==1.0.1"
 
-# bench_paper first writes the dataset that the depth benchmarks read.
+# bench_paper first writes the dataset that the depth benchmarks read, its last network (the recipe's
+# third fine-tune) and that network's validation report.
 BENCH_DATA := out/bench_paper/bracket/data
+BENCH_RUN := out/bench_paper/bracket/run_ft3
+BENCH_REPORT := out/bench_paper/bracket/report
 bench: bench-deps
 	@for b in bench_trainer bench_icp bench_fusion bench_generate bench_paper; do \
 	  echo "== bench/$$b.py"; $(PY) bench/$$b.py || exit 1; done
@@ -78,6 +81,9 @@ bench: bench-deps
 	@$(PY) bench/bench_depth_floor.py --data $(BENCH_DATA) --offset 2 3 --offset 4 8
 	@echo "== bench/bench_stereo.py --data $(BENCH_DATA)"
 	@$(PY) bench/bench_stereo.py --data $(BENCH_DATA)
+	@echo "== bench/bench_flips.py --data $(BENCH_DATA) --run $(BENCH_RUN) --report $(BENCH_REPORT)"
+	@$(PY) bench/bench_flips.py --data $(BENCH_DATA) --run $(BENCH_RUN) --report $(BENCH_REPORT) \
+	  --config configs/bench_paper.yaml
 
 clean:
 	rm -rf $(VENV) target out
