@@ -28,6 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from generator.config import load_config
+from generator.errors import BinsightError
 from trainer.infer import Predictor
 from trainer.test_scenes import load_scene, scene_dirs
 from trainer.twins import near_symmetry_twins
@@ -180,4 +181,8 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    try:
+        sys.exit(main())
+    except BinsightError as e:
+        print(f"error: {e}", file=sys.stderr)
+        sys.exit(2)
