@@ -5,7 +5,8 @@
 
 The bracket looks almost the same turned 180° (trainer/twins.py: its near-symmetry twins); what
 tells the ends apart is a small part of its surface (the hole, the unequal legs). For every evaluated
-object of the test scenes (the validation's rule) and every view where a detection lies on it:
+object of the test scenes (the validation's rule) and every view that sees it well (visible fraction
+at least `validate.min_visib_fract`) where a detection lies on it:
 - "favours": of the keypoints whose projections under the true pose and under its twin lie more than
   8 px apart, whether more of the network's heatmap peaks lie nearer the truth's or the twin's (for
   each twin; the twin that draws most peaks counts);
@@ -126,8 +127,8 @@ def main(argv: list[str] | None = None) -> int:
                 gt_pose[key] = (sc.R_m2w[g], sc.t_m2w[g])
                 rec = per_obj.setdefault(key, {"truth": 0, "twin": 0, "tie": 0,
                                                "up": resting_axis(sc.R_m2w[g], axes)})
-                if not len(dets):
-                    continue
+                if not len(dets) or sc.visib[v, g] < vc.min_visib_fract:
+                    continue  # the validation's rule: a view counts for an object it sees well
                 p_true = project(view, sc.R_m2w[g], sc.t_m2w[g], obj.keypoints)
                 near = np.linalg.norm(centres - p_true.mean(0), axis=1)
                 j = int(np.argmin(near))
