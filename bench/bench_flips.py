@@ -28,8 +28,10 @@ from pathlib import Path
 
 import numpy as np
 
+from generator import bop_io
 from generator.config import load_config
 from generator.errors import BinsightError
+from trainer import crops
 from trainer.infer import Predictor
 from trainer.test_scenes import load_scene, scene_dirs
 from trainer.twins import near_symmetry_twins
@@ -39,20 +41,17 @@ SEPARATION_PX = 8.0
 
 
 def project(view, R_m2w: np.ndarray, t_m2w: np.ndarray, pts: np.ndarray) -> np.ndarray:
-    Rc = view.R_w2c @ R_m2w
-    tc = view.R_w2c @ t_m2w + view.t_w2c
-    uv = (pts @ Rc.T + tc) @ view.K.T
-    return uv[:, :2] / uv[:, 2:]
+    """Model points (N, 3) of a part at a world pose → the view's image points (N, 2)."""
+    return crops.project(pts, view.R_w2c @ R_m2w, view.R_w2c @ t_m2w + view.t_w2c, view.K)[0]
 
 
 def heatmap_peaks(det: dict) -> np.ndarray:
-    """(K, 2) image points of each keypoint heatmap's maximum (infer.py's crop mapping)."""
+    """(K, 2) image points of each keypoint heatmap's maximum."""
     hm = det["heatmaps"]
-    k, s, _ = hm.shape
-    flat = hm.reshape(k, -1).argmax(1)
-    i, j = flat // s, flat % s
-    c = det["crop"]
-    return np.stack([c["x0"] + (j + 0.5) * c["sx"] - 0.5, c["y0"] + (i + 0.5) * c["sy"] - 0.5], 1)
+    k, size, _ = hm.shape
+    i, j = np.unravel_index(hm.reshape(k, -1).argmax(1), (size, size))
+    c = det["crop"]  # infer.py's square crops: sx == sy
+    return crops.CropMap(c["x0"], c["y0"], c["sx"]).to_image(np.stack([j, i], 1))
 
 
 def favours(peaks: np.ndarray, p_true: np.ndarray, p_twins: list[np.ndarray]) -> str | None:
@@ -106,19 +105,22 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     outcome: dict[tuple[int, int], str] = {}
     if a.report:
-        for name in ("objects.csv", "results_ours.csv"):
-            if not (a.report / name).is_file():
-                print(f"error: {a.report / name}: missing (--report takes a binsight validate report)", file=sys.stderr)
-                return 2
+        if not (a.report / "objects.csv").is_file():
+            print(f"error: {a.report / 'objects.csv'}: missing (--report takes a binsight validate report)",
+                  file=sys.stderr)
+            return 2
+        results = bop_io.read_results_csv(a.report / "results_ours.csv")
         for r in csv.DictReader((a.report / "objects.csv").read_text().splitlines()):
             if r["method"] == "ours":
                 outcome[(int(r["scene_id"]), int(r["gt_index"]))] = r["outcome"]
     axes = principal_axes(obj.points)
     per_obj: dict[tuple[int, int], dict] = {}
     gt_pose: dict[tuple[int, int], tuple[np.ndarray, np.ndarray]] = {}
+    first_view = {}  # scene id -> its first view: results_ours.csv's poses are in its camera frame
     for sd in scene_dirs(a.data, a.split or vc.split, vc.max_scenes):
         sc = load_scene(sd, vc.views)
         ev = sc.evaluated(obj.obj_id, vc.min_visib_fract)
+        first_view[sc.scene_id] = sc.views[0]
         for v, view in enumerate(sc.views):
             dets = pred.predict(sc.rgb(v), sc.depth_mm(v), view.K, view.R_w2c, view.t_w2c)["detections"]
             centres = np.array([[d["box"][0] + d["box"][2] / 2, d["box"][1] + d["box"][3] / 2] for d in dets])
@@ -161,18 +163,13 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{ax:>8} {len(recs):>8} {(f'{ok}' if outcome else '-'):>13} {sum(r['truth'] for _, r in recs):>6} "
               f"{sum(r['twin'] for _, r in recs):>6} {sum(r['tie'] for _, r in recs):>5}")
     if a.report:
-        est = defaultdict(list)
-        for r in csv.DictReader((a.report / "results_ours.csv").read_text().splitlines()):
-            est[int(r["scene_id"])].append((int(r["im_id"]), np.array(r["R"].split(), float).reshape(3, 3),
-                                           np.array(r["t"].split(), float)))
         print("misses (ours): scene, gt, outcome, detections truth / twin / tie, how far the estimate is "
               "turned from the truth, and its best twin")
         for key in sorted(k for k, o in outcome.items() if o != "green" and k in per_obj):
             rec, (Rg, tg) = per_obj[key], gt_pose[key]
-            sc = load_scene(a.data / (a.split or vc.split) / f"{key[0]:06d}", vc.views)
-            view = sc.views[0]
-            # results_ours.csv holds camera-frame poses; take the first view's and go back to the world.
-            cand = [(view.R_w2c.T @ R, view.R_w2c.T @ (t - view.t_w2c)) for im, R, t in est[key[0]] if im == view.im_id]
+            view = first_view[key[0]]
+            cand = [(view.R_w2c.T @ r["R"], view.R_w2c.T @ (r["t"] - view.t_w2c)) for r in results
+                    if r["scene_id"] == key[0] and r["im_id"] == view.im_id]
             line = f"  {key[0]:>3} {key[1]:>3} {outcome[key]:>6}  {rec['truth']} / {rec['twin']} / {rec['tie']}"
             if cand:
                 R, _ = min(cand, key=lambda c: np.linalg.norm(c[1] - tg))
