@@ -96,14 +96,6 @@ class PartsConfig(Section):
     distractors: list[str] = []  # CAD files or embedded part names, annotated with obj_id 2, 3, ...
     distractor_count: tuple[int, int] = (0, 0)
     drop_height_mm: float = Field(60.0, ge=0, le=2000)  # above the rim, for the lowest part
-    # Share of the target parts that start the drop in one of the part's stable rests on a plane (those
-    # of probability >= stable_pose_min_probability, trimesh's estimate), all rests equally likely,
-    # turned at random about the vertical and tilted up to stable_pose_tilt_deg; the others start at a
-    # uniformly random orientation. Rare rests (a bracket on its edge: 18% of the parts of a heap) then
-    # get more training examples. 0 keeps the scene plans of earlier versions.
-    stable_pose_share: float = Field(0.0, ge=0, le=1)
-    stable_pose_min_probability: float = Field(0.02, ge=0, lt=1)
-    stable_pose_tilt_deg: float = Field(10.0, ge=0, le=90)
 
     @model_validator(mode="after")
     def _ranges(self) -> PartsConfig:

@@ -30,7 +30,6 @@ from generator.config import Config, config_to_dict
 from generator.errors import BinsightError
 from generator.scene_outputs import Model, StageTimes, max_interpenetration_mm, write_scene
 from generator.scene_plan import load_view_file, plan_scene
-from generator.stable_poses import stable_rotations
 
 SPLITS = ("train_pbr", "test")
 
@@ -144,8 +143,7 @@ def run_blender(job: dict, job_dir: Path, log_path: Path) -> dict:
 
 
 def build_scene(
-    cfg: Config, out: Path, split: str, scene_id: int, models: dict[int, Model], fixed_views,
-    rests: list[np.ndarray] | None = None,
+    cfg: Config, out: Path, split: str, scene_id: int, models: dict[int, Model], fixed_views
 ) -> SceneReport:
     final = out / split / f"{scene_id:06d}"
     if (final / "scene_gt_info.json").exists():
@@ -156,7 +154,7 @@ def build_scene(
     t_start = time.time()
     last_error = ""
     for attempt in range(g.retries + 1):
-        plan = plan_scene(g, scene_id, attempt, diameters, fixed_views, SPLITS.index(split), rests).to_dict()
+        plan = plan_scene(g, scene_id, attempt, diameters, fixed_views, SPLITS.index(split)).to_dict()
         times = StageTimes()
         try:
             with atomic.staged_dir(final) as stage:
@@ -237,13 +235,6 @@ def generate(
          "depth_scale": cfg.generate.camera.depth_scale},
     )
     g = cfg.generate
-    rests = None
-    if g.parts.stable_pose_share > 0:
-        p_min = g.parts.stable_pose_min_probability
-        rests = stable_rotations(models[1].vertices, models[1].faces, p_min)
-        if not rests:
-            raise BinsightError(f"no stable rest of the part has a probability >= {p_min}",
-                                file=g.part, field="generate.parts.stable_pose_min_probability")
     (out / split).mkdir(parents=True, exist_ok=True)
     for stale in [*(out / split).glob(".*.partial"), *(out / split).glob(".*.old")]:
         shutil.rmtree(stale, ignore_errors=True)  # left by a run that was killed mid-scene
@@ -253,7 +244,7 @@ def generate(
         tqdm(total=g.scenes, desc=f"generate {split}", unit="scene") as bar,
     ):
         futures = [
-            pool.submit(build_scene, cfg, out, split, k, models, fixed, rests) for k in range(g.scenes)
+            pool.submit(build_scene, cfg, out, split, k, models, fixed) for k in range(g.scenes)
         ]
         for f in futures:
             rep = f.result()

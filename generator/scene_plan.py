@@ -15,7 +15,6 @@ import numpy as np
 
 from generator.config import GenerateConfig
 from generator.errors import BinsightError
-from generator.stable_poses import matrix_to_quat_wxyz, resting_start
 
 PALETTES = {
     "steel": (0.62, 0.63, 0.65),
@@ -138,10 +137,7 @@ def plan_scene(
     diameters: dict[int, float],
     fixed_views: list[CameraPlan] | None,
     split_index: int = 0,
-    rests: list[np.ndarray] | None = None,
 ) -> ScenePlan:
-    """`rests`: the target part's stable rests (generator.stable_poses), needed when
-    parts.stable_pose_share > 0."""
     # The split is part of the seed: a test split never repeats the training scenes.
     seed = [cfg.seed, split_index, scene_id, attempt]
     rng = np.random.default_rng(seed)
@@ -175,9 +171,6 @@ def plan_scene(
     base_colour = palette[int(rng.integers(len(palette)))]  # one batch of parts shares a finish
     parts = []
     z = inner[2] + cfg.parts.drop_height_mm
-    share = cfg.parts.stable_pose_share
-    if share > 0 and not rests:
-        raise BinsightError("no stable rests of the part were given", field="generate.parts.stable_pose_share")
     for inst, k in enumerate(order):
         obj_id = kinds[k]
         d = diameters[obj_id]
@@ -185,18 +178,13 @@ def plan_scene(
         x = rng.uniform(-inner[0] / 2 + margin, inner[0] / 2 - margin) if inner[0] > 2 * margin else 0.0
         y = rng.uniform(-inner[1] / 2 + margin, inner[1] / 2 - margin) if inner[1] > 2 * margin else 0.0
         z += d / 2
-        # Draws only when the share is set, so that plans without it stay those of earlier versions.
-        if share > 0 and obj_id == 1 and rng.uniform() < share:
-            quat = matrix_to_quat_wxyz(resting_start(rng, rests, cfg.parts.stable_pose_tilt_deg))
-        else:
-            quat = random_quaternion(rng)
         parts.append(
             PartPlan(
                 inst=inst,
                 obj_id=obj_id,
                 target=obj_id == 1,
                 location_mm=[float(x), float(y), float(z)],
-                quat_wxyz=quat,
+                quat_wxyz=random_quaternion(rng),
                 material=_material(rng, cfg, base_colour),
             )
         )
