@@ -29,11 +29,6 @@ class DataConfig(Section):
     det_width: int = Field(320, ge=64, le=1280, multiple_of=32)  # detector input (letterboxed full image)
     det_height: int = Field(256, ge=64, le=1280, multiple_of=32)
     det_min_visib_fract: float = Field(0.1, ge=0.0, le=1.0)
-    # Repeat-factor sampling over how the part lies (its principal axis nearest the world's up; needs
-    # cam_R_w2c): a keypoint crop whose rest holds a share f of the training crops is used
-    # round(max(1, sqrt(t / f))) times an epoch, each with its own jitter. 0 = each once. At 0.5 the
-    # bracket on its edge (18% of the crops) counts twice.
-    rest_repeat_threshold: float = Field(0.0, ge=0.0, le=1.0)
 
 
 class AugmentConfig(Section):

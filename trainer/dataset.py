@@ -108,7 +108,6 @@ class Instance:
     R: np.ndarray
     t: np.ndarray
     K: np.ndarray
-    world_up: np.ndarray | None = None  # the world's +z in the camera frame (None without cam_R_w2c)
 
 
 @dataclass
@@ -148,9 +147,8 @@ def scan(root: Path, obj: ObjectInfo, cfg: TrainConfig) -> list[Image]:
                 if info["visib_fract"] >= dc.det_min_visib_fract and info["px_count_visib"] > 0:
                     img.boxes.append(info["bbox_visib"])
                 if info["visib_fract"] >= dc.min_visib_fract and info["px_count_visib"] >= dc.min_px_visib:
-                    up = cam["cam_R_w2c"][:, 2] if "cam_R_w2c" in cam else None
                     inst = Instance(
-                        img.scene_id, im_id, g, info["bbox_visib"], gt["cam_R_m2c"], gt["cam_t_m2c"], cam["cam_K"], up
+                        img.scene_id, im_id, g, info["bbox_visib"], gt["cam_R_m2c"], gt["cam_t_m2c"], cam["cam_K"]
                     )
                     img.instances.append(inst)
             images.append(img)
@@ -196,7 +194,6 @@ class Patch:
     kp_z: np.ndarray  # (K,) camera z mm
     box: tuple[float, float, float]  # centre x, centre y, unpadded side (image px)
     scene_id: int
-    up_model: np.ndarray | None = None  # the world's up in the model frame (None without cam_R_w2c)
 
 
 @dataclass
@@ -276,7 +273,6 @@ def build_caches(
                     z,
                     (cx, cy, side),
                     img.scene_id,
-                    None if inst.world_up is None else np.asarray(inst.R).T @ inst.world_up,
                 )
             )
         if cfg.detector.epochs > 0:
@@ -301,11 +297,10 @@ class KeypointData:
     def __len__(self) -> int:
         return len(self.patches)
 
-    def item(self, i: int, epoch: int, train: bool, copy: int = 0) -> dict[str, Any]:
-        """`copy`: which use of the crop this epoch (repeat-factor sampling); each has its own jitter."""
+    def item(self, i: int, epoch: int, train: bool) -> dict[str, Any]:
         dc, size = self.cfg.data, self.cfg.data.crop_size
         p = self.patches[i]
-        rng = sample_rng(self.cfg.seed, 0, epoch, i + copy * len(self.patches))
+        rng = sample_rng(self.cfg.seed, 0, epoch, i)
         cx, cy, side = p.box
         side *= 1 + dc.crop_pad
         jitter = train and self.cfg.augment.enabled
@@ -345,11 +340,11 @@ class DetectorData:
     def __len__(self) -> int:
         return len(self.images)
 
-    def item(self, i: int, epoch: int, train: bool, copy: int = 0) -> dict[str, Any]:
+    def item(self, i: int, epoch: int, train: bool) -> dict[str, Any]:
         from trainer.det_targets import centernet_targets
 
         d = self.images[i]
-        rng = sample_rng(self.cfg.seed, 1, epoch, i + copy * len(self.images))
+        rng = sample_rng(self.cfg.seed, 1, epoch, i)
         rgb = d.rgb.astype(np.float32) / 255.0
         depth, boxes = d.depth, d.boxes
         if train and self.cfg.augment.enabled:

@@ -30,7 +30,6 @@ from generator import atomic
 from generator.config import Config, config_to_dict
 from generator.errors import BinsightError
 from trainer import dataset as ds
-from trainer import rest_balance as rb
 from trainer.config_schema import StageConfig, TrainConfig
 from trainer.losses import detector_loss, keypoint_loss
 from trainer.metrics import DetectorMetrics, KeypointMetrics, write_metrics
@@ -129,28 +128,6 @@ def prepare(data_dir: Path, cfg: TrainConfig, log: Callable[[str], None] = print
 def _indices(items: list[Any], scenes: list[int]) -> np.ndarray:
     keep = set(scenes)
     return np.array([i for i, it in enumerate(items) if it.scene_id in keep], np.int64)
-
-
-def _epoch_items(
-    name: str, tr_idx: np.ndarray, prep: Prepared, data_dir: Path, cfg: TrainConfig, log: Callable[[str], None]
-) -> tuple[np.ndarray, np.ndarray]:
-    """The stage's items of an epoch and their copy numbers: the keypoint crops repeated by their rest's
-    rarity when train.data.rest_repeat_threshold is set, else each training item once."""
-    t = cfg.data.rest_repeat_threshold
-    if name != "keypoints" or t <= 0:
-        return tr_idx, np.zeros(len(tr_idx), np.int64)
-    patches = prep.kp_data.patches
-    if any(patches[i].up_model is None for i in tr_idx):
-        raise BinsightError(
-            "rest repeats need the world's up: some training images have no cam_R_w2c",
-            file=data_dir / ds.TRAIN_SPLIT,
-            field="train.data.rest_repeat_threshold",
-        )
-    axes = rb.principal_axes(data_dir / "models" / f"obj_{prep.obj.obj_id:06d}.ply")
-    repeats, table = rb.repeat_counts(np.array([rb.rest_of(patches[i].up_model, axes) for i in tr_idx]), t)
-    log("rest repeats (principal axis up: crops x repeats): "
-        + ", ".join(f"axis {k}: {c} x {r}" for k, (c, r) in sorted(table.items())))
-    return rb.expand(tr_idx, repeats)
 
 
 def _to_torch(batch: dict[str, np.ndarray], device: torch.device, channels_last: bool) -> dict[str, torch.Tensor]:
@@ -396,7 +373,6 @@ def train(
                 state.update(stage=si + 1, epoch=0, pos=0, optimizer=None, scheduler=None)
                 continue
             model = models[name]
-            tr_idx, tr_copy = _epoch_items(name, tr_idx, prep, data_dir, cfg, log)
             bs = min(sc.batch_size, len(tr_idx))
             steps = len(tr_idx) // bs
             opt = torch.optim.AdamW(model.parameters(), lr=sc.lr, weight_decay=sc.weight_decay)
@@ -417,15 +393,12 @@ def train(
             )
             model.train()
             for epoch in range(state["epoch"], sc.epochs):
-                # Shuffling positions shuffles tr_idx exactly as shuffling tr_idx itself did.
-                perm = np.random.default_rng([cfg.seed, si, epoch, 99]).permutation(len(tr_idx))
+                perm = np.random.default_rng([cfg.seed, si, epoch, 99]).permutation(tr_idx)
                 losses: list[float] = []
                 for pos in range(state["pos"], steps):
                     t0 = time.perf_counter()
                     chunk = perm[pos * bs : (pos + 1) * bs]
-                    batch = _to_torch(
-                        ds.stack([data.item(int(tr_idx[j]), epoch, True, int(tr_copy[j])) for j in chunk]), device, cl
-                    )
+                    batch = _to_torch(ds.stack([data.item(int(i), epoch, train=True) for i in chunk]), device, cl)
                     losses.append(optimisation_step(model, opt, batch, loss_fn, cfg, device, dtype))
                     sched.step()
                     state.update(epoch=epoch, pos=pos + 1, global_step=state["global_step"] + 1)
