@@ -33,6 +33,7 @@ from generator.config import load_config
 from generator.errors import BinsightError
 from trainer import crops
 from trainer.infer import Predictor
+from trainer.rest import principal_axes, resting_axis
 from trainer.test_scenes import load_scene, scene_dirs
 from trainer.twins import near_symmetry_twins
 from trainer.validate import load_object
@@ -69,17 +70,6 @@ def favours(peaks: np.ndarray, p_true: np.ndarray, p_twins: list[np.ndarray]) ->
     if best is None:
         return None
     return "truth" if best[0] > best[1] else "twin" if best[1] > best[0] else "tie"
-
-
-def principal_axes(points: np.ndarray) -> np.ndarray:
-    """(3, 3) rows: the model's principal axes, largest spread first."""
-    return np.linalg.svd(points - points.mean(0), full_matrices=False)[2]
-
-
-def resting_axis(R_m2w: np.ndarray, axes: np.ndarray) -> int:
-    """Which principal axis points most nearly up (the world's z, the bin floor's normal): how the part
-    lies. For the bracket: 2 lying flat, 1 standing on its edge."""
-    return int(np.argmax(np.abs(axes @ R_m2w.T[:, 2])))
 
 
 def rot_deg(Ra: np.ndarray, Rb: np.ndarray) -> float:

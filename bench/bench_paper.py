@@ -18,6 +18,7 @@ from generator.config import load_config
 from trainer import dataset as ds
 from trainer.config_schema import TrainConfig
 from trainer.demo import run_demo
+from trainer.rest import RESTS
 from trainer.validate import LABELS, METHODS
 
 
@@ -36,6 +37,10 @@ def data_sizes(out: Path, cfg: TrainConfig) -> dict[str, int]:
 
 def _pair(e: list[float] | None) -> str:
     return f"({e[0]:.2f}, {e[1]:.1f})" if e else "(-)"
+
+
+def _rest_cell(c: dict | None) -> str:
+    return "-" if c is None else f"{100 * c['correct_detection_rate']:5.1f}% " + _pair(c["mean_error"])
 
 
 def main() -> int:
@@ -59,6 +64,11 @@ def main() -> int:
         cells = [f"{100 * r[m]['correct_detection_rate']:5.1f}% " + _pair(r[m]["mean_error"]["green"]) for m in ms]
         print(f"{part:<10}{s['evaluated_objects']:>8}" + "".join(f"{c:>22}" for c in cells))
         print(f"{'  median':<18}" + "".join(f"{_pair(r[m]['median_error']['green']):>22}" for m in ms))
+        for rest in RESTS:  # how the parts lie; single-view counts views
+            cells = [r[m].get("by_rest", {}).get(rest) for m in ms]
+            n = next((c["n_gt"] for m, c in zip(ms, cells, strict=True) if c and m != "single_view"), "")
+            if any(cells):
+                print(f"{'  ' + rest:<10}{n:>8}" + "".join(f"{_rest_cell(c):>22}" for c in cells))
     for part, s, sizes in rows:
         secs = s.get("demo_seconds", {})
         print(f"{part}: " + ", ".join(f"{k} {v}" for k, v in sizes.items()) + "; "

@@ -51,8 +51,14 @@ def test_demo_pipeline_runs_writes_bop_results_and_the_oracle_is_right(tmp_path)
     assert summary["methods"]["oracle"]["correct_detection_rate"] >= 0.95
     # objects.csv: one row per evaluated object and method, its outcomes those the summary counts
     lines = (out / "report" / "objects.csv").read_text().splitlines()
-    assert lines[0].split(",")[:5] == ["method", "scene_id", "im_id", "gt_index", "outcome"]
+    assert lines[0].split(",")[:6] == ["method", "scene_id", "im_id", "gt_index", "rest", "outcome"]
     for m, s in summary["methods"].items():
-        outcomes = [line.split(",")[4] for line in lines[1:] if line.split(",")[0] == m]
+        cells = [line.split(",") for line in lines[1:] if line.split(",")[0] == m]
+        outcomes = [c[5] for c in cells]
         assert len(outcomes) == s["n_gt"]
         assert outcomes.count("green") == round(s["correct_detection_rate"] * s["n_gt"])
+        # the per-rest split covers every row, and its counts are the rows'
+        assert sum(r["n_gt"] for r in s["by_rest"].values()) == s["n_gt"]
+        assert {r: n["n_gt"] for r, n in s["by_rest"].items()} == {r: [c[4] for c in cells].count(r)
+                                                                   for r in s["by_rest"]}
+    assert "By how the part lies" in html

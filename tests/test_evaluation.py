@@ -47,3 +47,24 @@ def test_each_evaluated_object_gets_a_row_with_its_place_outcome_and_error():
     assert rows[0]["confidence"] == "0.9" and rows[2]["te_mm"] == "" and rows[2]["im_id"] == ""
     # the rows agree with the summary's tally
     assert len(rows) == tally.n_gt and tally.outcome == {"green": 1, "yellow": 1, "red": 1}
+
+
+def test_figures_split_by_how_each_evaluated_part_lies():
+    rng = np.random.default_rng(2)
+    points = rng.uniform(-40, 40, size=(500, 3))
+    t_gt = np.array([[0.0, 0, 0], [200, 0, 0], [0, 200, 0]])
+    R_gt = np.repeat(np.eye(3)[None], 3, axis=0)
+    # the two flat parts found 1 and 3 mm off, the one on edge missed
+    est = [Estimate(np.eye(3), t_gt[0] + [1.0, 0, 0], 0.9, 0.1, 0.5, 0.9, [0]),
+           Estimate(np.eye(3), t_gt[1] + [3.0, 0, 0], 0.8, 0.1, 0.5, 0.9, [0])]
+    tally = Tally()
+    score_scene(tally, est, R_gt, t_gt, np.ones(3, bool), points, 130.0, np.eye(4)[None], "add", 0.1, 0.3,
+                {"scene_id": 1}, None, ["flat", "flat", "on edge"])
+    rows = [dict(zip(OBJECT_COLUMNS, line.split(","), strict=True))
+            for line in objects_csv({"ours": tally}).splitlines()[1:]]
+    assert [(r["rest"], r["outcome"]) for r in rows] == [("flat", "green"), ("flat", "green"), ("on edge", "red")]
+    split = tally.summary()["by_rest"]
+    assert list(split) == ["on edge", "flat"]
+    assert split["flat"]["n_gt"] == 2 and split["flat"]["correct_detection_rate"] == 1.0
+    assert np.allclose(split["flat"]["mean_error"], [2.0, 0.0], atol=1e-9)
+    assert split["on edge"] == {"n_gt": 1, "correct_detection_rate": 0.0, "mean_error": None, "median_error": None}

@@ -10,6 +10,7 @@ import numpy as np
 
 import rust_core
 from trainer.fusion_methods import Estimate
+from trainer.rest import RESTS
 
 
 @dataclass
@@ -43,12 +44,31 @@ class Tally:
             out["pr"] = {"precision": pr["precision"].tolist(), "recall": pr["recall"].tolist(),
                          "thresholds": pr["thresholds"].tolist()}
             out["precision_at_recall"] = precision_at_recall(pr["precision"], pr["recall"])
+        split = self.by_rest()
+        if split:
+            out["by_rest"] = split
+        return out
+
+    def by_rest(self) -> dict:
+        """Correct-detection rate and the correct ones' mean and median (mm, deg) for each way the
+        evaluated parts lie (trainer/rest.py), from the per-object rows that carry a rest."""
+        out = {}
+        for r in RESTS:
+            rows = [o for o in self.objects if o.get("rest") == r]
+            if not rows:
+                continue
+            green = [(o["te_mm"], o["re_deg"]) for o in rows if o["outcome"] == "green"]
+            out[r] = {"n_gt": len(rows), "correct_detection_rate": len(green) / len(rows),
+                      "mean_error": list(np.mean(green, axis=0)) if green else None,
+                      "median_error": list(np.median(green, axis=0)) if green else None}
         return out
 
 
 # objects.csv: the estimate matched to each evaluated ground truth (green), else the closest one
-# (yellow / red; errors empty when the method gave none). gt_index: the object's place in scene_gt.
-OBJECT_COLUMNS = ("method", "scene_id", "im_id", "gt_index", "outcome", "te_mm", "re_deg", "confidence", "uncertainty")
+# (yellow / red; errors empty when the method gave none). gt_index: the object's place in scene_gt;
+# rest: how it lies (trainer/rest.py).
+OBJECT_COLUMNS = ("method", "scene_id", "im_id", "gt_index", "rest", "outcome", "te_mm", "re_deg", "confidence",
+                  "uncertainty")
 
 
 def objects_csv(tallies: dict[str, Tally]) -> str:
@@ -88,19 +108,24 @@ def score_scene(
     coarse_fraction: float,
     where: dict | None = None,
     gt_index: np.ndarray | None = None,
+    rest: list[str] | None = None,
 ) -> list[str]:
     """Adds one scene (or one view) to the tally. Returns the outcome of each estimate
     ('green', 'yellow', 'red' or 'ignored') for drawing. With `where` (e.g. {"scene_id": 3}), each
     evaluated ground truth also adds a row to `tally.objects`; `gt_index` maps the rows of R_gt to
-    their places in scene_gt (default: the same)."""
+    their places in scene_gt (default: the same), `rest` gives how each lies (trainer/rest.py)."""
     n_eval = int(evaluated.sum())
     tally.n_gt += n_eval
     outcomes = ["red"] * len(estimates)
-    place = (lambda g: int(gt_index[g])) if gt_index is not None else int
+
+    def row(g: int) -> dict:
+        r = {**where, "gt_index": int(gt_index[g]) if gt_index is not None else int(g)}
+        return {**r, "rest": rest[g]} if rest is not None else r
+
     if not estimates:
         tally.outcome["red"] += n_eval
         if where is not None:
-            tally.objects += [{**where, "gt_index": place(g), "outcome": "red"} for g in np.nonzero(evaluated)[0]]
+            tally.objects += [{**row(g), "outcome": "red"} for g in np.nonzero(evaluated)[0]]
         return outcomes
     if len(R_gt) == 0:
         for e in estimates:
@@ -138,7 +163,7 @@ def score_scene(
         tally.errors[kind].append((pe["te_sym"], pe["re_sym"]))
         tally.uncertainty[kind].append(estimates[i].uncertainty)
         if where is not None:
-            tally.objects.append({**where, "gt_index": place(g), "outcome": kind, "te_mm": float(pe["te_sym"]),
+            tally.objects.append({**row(g), "outcome": kind, "te_mm": float(pe["te_sym"]),
                                   "re_deg": float(pe["re_sym"]), "confidence": float(estimates[i].confidence),
                                   "uncertainty": float(estimates[i].uncertainty)})
     return outcomes

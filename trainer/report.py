@@ -15,6 +15,7 @@ import numpy as np
 import rust_core
 from generator import atomic
 from trainer.evaluation import Tally
+from trainer.rest import RESTS
 from trainer.test_scenes import load_scene
 
 COLOURS = {"green": (0, 200, 0), "yellow": (255, 200, 0), "red": (230, 0, 0), "ignored": (150, 150, 150)}
@@ -144,6 +145,18 @@ def write_report(out: Path, summary: dict, tallies, scenes, data: Path, split: s
             for m in ms) + "</tr>",
         "<tr><th>ground truths</th>" + "".join(cell(m, lambda s: str(s["n_gt"])) for m in ms) + "</tr>",
     ]
+    rest_rows = [
+        f"<tr><th>{r}</th>" + "".join(
+            "<td>-</td>" if (c := summary["methods"][m].get("by_rest", {}).get(r)) is None else
+            f"<td>{100 * c['correct_detection_rate']:.1f}% of {c['n_gt']} {err(c['mean_error'])}</td>" for m in ms)
+        + "</tr>"
+        for r in RESTS if any(r in summary["methods"][m].get("by_rest", {}) for m in ms)]
+    rest_html = "" if not rest_rows else (
+        "<h2>By how the part lies</h2><p>Which principal axis points most nearly up: the thickness (flat), the "
+        "middle axis (on edge) or the longest (on end). A part on edge shows the stereo sensor steep faces "
+        "whose depth is mostly the projector's pattern mirrored. Correct-detection rate of the evaluated "
+        "objects (single-view: of the views that see them), and the mean error of the correct ones.</p>"
+        f"<table><tr><th></th>{''.join(f'<th>{LABELS[m]}</th>' for m in ms)}</tr>{''.join(rest_rows)}</table>")
     body = f"""<!doctype html><html><head><meta charset="utf-8"><title>binsight validation</title>
 <style>body{{font-family:sans-serif;margin:2em}}table{{border-collapse:collapse}}td,th{{border:1px solid #ccc;
 padding:4px 8px;text-align:left}}img{{max-width:100%}}</style></head><body>
@@ -157,6 +170,7 @@ method {'ends with' if summary['depth_refine'] else 'without'} the depth refinem
 <p>green: correct; yellow: closest estimate within the coarse threshold; red: wrong or missed. Errors are the mean
 translation and rotation errors (symmetry-aware) of each class; each evaluated object's outcome and errors, per
 method: <a href="objects.csv">objects.csv</a>.</p>
+{rest_html}
 {''.join(f'<p><img src="{f}"></p>' for f in figs)}
 <h2>Scenes ({method}; outline colour = outcome)</h2>
 {''.join(f'<p>{s}<br><img src="{s}"></p>' for s in sheets)}

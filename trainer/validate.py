@@ -34,6 +34,7 @@ from trainer.fusion_methods import (
 )
 from trainer.oracle import oracle_detections
 from trainer.recrop import Surface, recrop_boxes, refine, suppress_duplicates
+from trainer.rest import RESTS, principal_axes, rests
 from trainer.test_scenes import IDEAL_DEPTH_MISSING, load_scene, scene_dirs
 from trainer.twins import near_symmetry_twins
 
@@ -149,6 +150,7 @@ def validate(cfg: Config, data: str | Path, run: str | Path | None, out: str | P
     out.mkdir(parents=True, exist_ok=True)
     params = fusion_params(vc.fusion)
     surface = Surface.of(obj.mesh, vc.recrop.surface_points)
+    axes = principal_axes(obj.points)
     twins = near_symmetry_twins(obj.mesh, obj.diameter, vc.fusion.twin_max_fraction)
     if len(twins):
         params["twins"] = twins
@@ -171,6 +173,7 @@ def validate(cfg: Config, data: str | Path, run: str | Path | None, out: str | P
         R_gt, t_gt = scene.R_m2w[gt_sel], scene.t_m2w[gt_sel]
         ev_sel = evaluated[gt_sel]
         gt_places = np.nonzero(gt_sel)[0]
+        rest = rests(R_gt, axes)
         rng = np.random.default_rng([vc.fusion.seed, scene.scene_id])
         est: dict[str, list[Estimate]] = {}
         outc: dict[str, list[str]] = {}
@@ -207,7 +210,7 @@ def validate(cfg: Config, data: str | Path, run: str | Path | None, out: str | P
                 score_scene(tallies["single_view"], _confident(per_view[v], vc.min_confidence), R_gt, t_gt, ev_v,
                             obj.points, obj.diameter, obj.symmetries, obj.error_type, vc.correct_fraction,
                             vc.coarse_fraction, {"scene_id": scene.scene_id, "im_id": scene.views[v].im_id},
-                            gt_places)
+                            gt_places, rest)
         if "oracle" in methods:
             t0 = time.time()
             odets = []
@@ -222,7 +225,7 @@ def validate(cfg: Config, data: str | Path, run: str | Path | None, out: str | P
             if m in est:
                 outc[m] = score_scene(tallies[m], _confident(est[m], vc.min_confidence), R_gt, t_gt, ev_sel,
                                       obj.points, obj.diameter, obj.symmetries, obj.error_type, vc.correct_fraction,
-                                      vc.coarse_fraction, {"scene_id": scene.scene_id}, gt_places)
+                                      vc.coarse_fraction, {"scene_id": scene.scene_id}, gt_places, rest)
         secs["evaluation"] = time.time() - t0
         for k, s in secs.items():
             stage[k] = stage.get(k, 0.0) + s
@@ -311,15 +314,39 @@ LABELS = {"single_view": "single-view", "pose_fusion": "pose fusion", "ours": "o
 def format_table(summary: dict) -> str:
     """The paper's Table II layout: one row per object, one column per method."""
     ms = [m for m in METHODS if m in summary["methods"]]
-    head = f"{'object':<10}" + "".join(f"{LABELS[m]:>20}" for m in ms)
-    line = f"obj {summary['obj_id']:<6}" + "".join(
+    head = f"{'object':<13}" + "".join(f"{LABELS[m]:>20}" for m in ms)
+    line = f"obj {summary['obj_id']:<9}" + "".join(
         f"{100 * summary['methods'][m]['correct_detection_rate']:>19.1f}%" for m in ms)
     def err(m: str, key: str) -> str:
         e = summary["methods"][m][key]["green"]
         return f"{f'({e[0]:.2f}, {e[1]:.2f})' if e else '-':>20}"
 
-    err_line = f"{'mm, deg':<10}" + "".join(err(m, "mean_error") for m in ms)
-    err_line += f"\n{'median':<10}" + "".join(err(m, "median_error") for m in ms)
-    ap = f"{'AP':<10}" + "".join(f"{summary['methods'][m]['average_precision']:>20.3f}" for m in ms)
+    err_line = f"{'mm, deg':<13}" + "".join(err(m, "mean_error") for m in ms)
+    err_line += f"\n{'median':<13}" + "".join(err(m, "median_error") for m in ms)
+    ap = f"{'AP':<13}" + "".join(f"{summary['methods'][m]['average_precision']:>20.3f}" for m in ms)
     return (f"correct-detection rate (< {summary['error'].upper()} 0.1 d), {summary['evaluated_objects']} objects "
-            f"in {summary['scenes']} scenes\n{head}\n{line}\n{err_line}\n{ap}")
+            f"in {summary['scenes']} scenes\n{head}\n{line}\n{err_line}\n{ap}{rest_table(summary, ms)}")
+
+
+def rest_table(summary: dict, ms: list[str]) -> str:
+    """Rate and the correct ones' mean (mm, deg) by how the parts lie (trainer/rest.py)."""
+    lines = []
+    for r in RESTS:
+        cells = {m: summary["methods"][m].get("by_rest", {}).get(r) for m in ms}
+        if not any(cells.values()):
+            continue
+        # the row's object count: any multi-view method's (single-view counts views)
+        n = next((c["n_gt"] for m, c in cells.items() if c and m != "single_view"), None)
+
+        def cell(c: dict | None) -> str:
+            if c is None:
+                return f"{'-':>20}"
+            e = c["mean_error"]
+            txt = f"{100 * c['correct_detection_rate']:.1f}%" + (f" ({e[0]:.2f}, {e[1]:.2f})" if e else "")
+            return f"{txt:>20}"
+
+        label = r if n is None else f"{r}, {n}"
+        lines.append(f"{label:<13}" + "".join(cell(cells[m]) for m in ms))
+    if not lines:
+        return ""
+    return "\nby how the part lies (rate; mean mm, deg of the correct):\n" + "\n".join(lines)
