@@ -25,6 +25,10 @@ class DataConfig(Section):
     # Per-instance patches are cached in memory, downscaled so their side is at most this.
     cache_max_side: int = Field(192, ge=64, le=1024)
     max_instances: int = Field(0, ge=0)  # 0 = all; otherwise the first N (in scene/image order)
+    # Each training crop of a part standing on edge (trainer/rest.py) is drawn this many times per epoch
+    # (each draw its own jitter): on edge the sensor's depth is mostly mirrored pattern, and those parts
+    # carry the validation's misses. 1 = every crop once.
+    on_edge_repeat: int = Field(1, ge=1, le=8)
     heatmap_sigma_px: float = Field(2.0, gt=0.0, le=16.0)
     det_width: int = Field(320, ge=64, le=1280, multiple_of=32)  # detector input (letterboxed full image)
     det_height: int = Field(256, ge=64, le=1280, multiple_of=32)

@@ -22,6 +22,7 @@ from generator.errors import BinsightError
 from trainer import augment as aug
 from trainer.config_schema import TrainConfig
 from trainer.crops import CropMap, box_centre_side, make_input, make_targets, project, warp
+from trainer.rest import principal_axes, rests
 
 TRAIN_SPLIT = "train_pbr"
 
@@ -108,6 +109,7 @@ class Instance:
     R: np.ndarray
     t: np.ndarray
     K: np.ndarray
+    R_w2c: np.ndarray | None = None  # the image's camera in the scene's world frame, when given
 
 
 @dataclass
@@ -148,7 +150,8 @@ def scan(root: Path, obj: ObjectInfo, cfg: TrainConfig) -> list[Image]:
                     img.boxes.append(info["bbox_visib"])
                 if info["visib_fract"] >= dc.min_visib_fract and info["px_count_visib"] >= dc.min_px_visib:
                     inst = Instance(
-                        img.scene_id, im_id, g, info["bbox_visib"], gt["cam_R_m2c"], gt["cam_t_m2c"], cam["cam_K"]
+                        img.scene_id, im_id, g, info["bbox_visib"], gt["cam_R_m2c"], gt["cam_t_m2c"], cam["cam_K"],
+                        cam.get("cam_R_w2c"),
                     )
                     img.instances.append(inst)
             images.append(img)
@@ -234,6 +237,28 @@ def _read_image(root: Path, img: Image) -> tuple[np.ndarray, np.ndarray]:
             f"RGB {rgb.shape[:2]} and depth {depth.shape} sizes differ", file=bop_io.depth_path(sc, img.im_id)
         )
     return rgb, depth
+
+
+def on_edge(root: Path, obj: ObjectInfo, instances: list[Instance]) -> np.ndarray:
+    """(N,) bool: which instances stand on edge (trainer/rest.py), by the model's principal axes and
+    each image's cam_R_w2c (the world's z is the bin floor's normal)."""
+    ply = root / "models" / f"obj_{obj.obj_id:06d}.ply"
+    if not ply.is_file():
+        raise BinsightError("model file missing", file=ply)
+    missing = next((i for i in instances if i.R_w2c is None), None)
+    if missing is not None:
+        raise BinsightError(
+            "cam_R_w2c is needed to tell how the parts lie (train.data.on_edge_repeat > 1)",
+            file=root / TRAIN_SPLIT / f"{missing.scene_id:06d}" / "scene_camera.json",
+            field=str(missing.im_id),
+        )
+    import trimesh
+
+    axes = principal_axes(np.asarray(trimesh.load(ply, process=False).vertices))
+    if not instances:
+        return np.zeros(0, bool)
+    R_m2w = np.array([np.asarray(i.R_w2c).T @ np.asarray(i.R) for i in instances])
+    return np.array([r == "on edge" for r in rests(R_m2w, axes)], bool)
 
 
 def build_caches(

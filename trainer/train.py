@@ -114,6 +114,17 @@ def prepare(data_dir: Path, cfg: TrainConfig, log: Callable[[str], None] = print
         + (" (single scene: validation on training data)" if train_s == val_s else "")
     )
     patches, dets = ds.build_caches(data_dir, images, obj, cfg, log=log)
+    repeat = cfg.data.on_edge_repeat
+    if repeat > 1:
+        # build_caches keeps scan's order: one patch per instance. Repeats go to the end, train scenes only,
+        # so validation and every other patch's index (hence its jitter) stay as they were.
+        instances = [inst for img in images for inst in img.instances]
+        edge = ds.on_edge(data_dir, obj, instances)
+        keep = set(train_s)
+        extra = [p for p, e in zip(patches, edge, strict=True) if e and p.scene_id in keep]
+        n_train = sum(p.scene_id in keep for p in patches)
+        log(f"on edge: {len(extra)} of {n_train} training crops, each drawn {repeat} times per epoch")
+        patches = patches + extra * (repeat - 1)
     return Prepared(
         obj,
         images,
