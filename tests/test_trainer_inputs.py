@@ -116,3 +116,18 @@ def test_flipped_detector_images_keep_their_boxes_on_the_parts():
     for x, y, bw, bh in b2.astype(int):  # every flipped box covers exactly a flipped part
         assert (d2[y : y + bh, x : x + bw] == 700.0).all() and r2[y : y + bh, x : x + bw].min() == 1.0
     assert (d2 > 0).sum() == (depth > 0).sum()
+
+
+def test_narrow_nets_train_without_channels_last_where_onednn_would_corrupt_memory(data, tmp_path):
+    # The tiny nets' 1x1 strided convs have 8 input channels: NHWC backward aborts on AVX-512 CPUs.
+    from generator.config import load_config
+    from trainer.train import build_models, channels_last_unsafe
+
+    assert channels_last_unsafe(build_models(tiny_config().train, 11)) == [
+        "keypoints.l2.0.down.0", "detector.l1.0.down.0", "detector.l2.0.down.0",
+    ]
+    assert channels_last_unsafe(build_models(load_config(None, []).train, 11)) == []
+    lines: list[str] = []
+    train(data, tmp_path / "run", tiny_config("train.detector.epochs=0"), log=lambda s: lines.append(str(s)))
+    assert any("channels_last False" in s for s in lines)
+    assert any("channels_last off" in s and "keypoints.l2.0.down.0" in s for s in lines)

@@ -69,6 +69,23 @@ def pick_precision(cfg: TrainConfig, device: torch.device) -> torch.dtype | None
     return torch.bfloat16 if cfg.precision != "fp32" and ok else None
 
 
+# oneDNN's 1x1 strided convolution, backward to its weights, writes past its workspace in NHWC when the
+# input has fewer channels than its block (16 with AVX-512): heap corruption, then an abort
+# (uxlfoundation/oneDNN#6035, open). Default-width nets have no such layer; narrow ones do.
+ONEDNN_NHWC_MIN_CHANNELS = 16
+
+
+def channels_last_unsafe(models: dict[str, torch.nn.Module]) -> list[str]:
+    """The layers (model.name) that oneDNN's NHWC backward would corrupt memory on, on the CPU."""
+    return [
+        f"{k}.{n}"
+        for k, m in models.items()
+        for n, c in m.named_modules()
+        if isinstance(c, torch.nn.Conv2d) and c.kernel_size == (1, 1) and max(c.stride) > 1
+        and c.in_channels < ONEDNN_NHWC_MIN_CHANNELS
+    ]
+
+
 def build_models(cfg: TrainConfig, n_kp: int) -> dict[str, torch.nn.Module]:
     return {
         "keypoints": KeypointNet(
@@ -318,17 +335,21 @@ def train(
     torch.set_num_threads(cfg.num_threads or os.cpu_count() or 1)
     device = pick_device(cfg)
     dtype = pick_precision(cfg, device)
-    cl = cfg.channels_last
     prep = prepare(data_dir, cfg, log)
     if state is not None and state["dataset_hash"] != prep.dataset_hash:
         raise BinsightError("the dataset changed since this run started (its hash differs)", file=data_dir)
+    torch.manual_seed(cfg.seed)
+    models = build_models(cfg, len(prep.obj.keypoints))
+    cl = cfg.channels_last
+    unsafe = channels_last_unsafe(models) if cl and device.type == "cpu" else []
+    if unsafe:
+        cl = False
+        log(f"channels_last off: oneDNN's NHWC backward corrupts memory on {unsafe[0]} "
+            f"(1x1 strided, < {ONEDNN_NHWC_MIN_CHANNELS} input channels; oneDNN#6035)")
     log(
         f"device {device}, precision {'bf16 autocast' if dtype else 'fp32'}, channels_last {cl}, "
         f"{torch.get_num_threads()} threads"
     )
-
-    torch.manual_seed(cfg.seed)
-    models = build_models(cfg, len(prep.obj.keypoints))
     if state is None:
         state = {
             "version": 1,
