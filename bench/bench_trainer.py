@@ -20,7 +20,7 @@ from generator.config import load_config
 from trainer.crops import N_INPUT_CHANNELS
 from trainer.losses import keypoint_loss
 from trainer.nets import KeypointExport, KeypointNet
-from trainer.train import optimisation_step, pick_device, pick_precision
+from trainer.train import channels_last_unsafe, optimisation_step, pick_device, pick_precision
 
 GOAL_CROPS_S = 60.0
 GOAL_MS = 5.0
@@ -31,13 +31,15 @@ def bench_train(cfg, steps: int, batch: int) -> tuple[float, str]:
     dtype = pick_precision(cfg, device)
     k, s = 11, 128
     net = KeypointNet(k, cfg.net.width, full_res_channels=cfg.net.full_res_channels).to(device)
-    net = net.to(memory_format=torch.channels_last)
+    # as training decides it (a narrow net would abort in oneDNN's NHWC backward)
+    fmt = torch.contiguous_format if channels_last_unsafe({"keypoints": net}) else torch.channels_last
+    net = net.to(memory_format=fmt)
     opt = torch.optim.AdamW(net.parameters(), lr=1e-3)
     rng = np.random.default_rng(0)
     mask = (rng.random((batch, s, s)) > 0.5).astype(np.float32)
     heat = rng.random((batch, k, s, s)).astype(np.float32)
     batch_t = {
-        "input": torch.randn(batch, N_INPUT_CHANNELS, s, s).contiguous(memory_format=torch.channels_last),
+        "input": torch.randn(batch, N_INPUT_CHANNELS, s, s).contiguous(memory_format=fmt),
         "mask": torch.from_numpy(mask),
         "votes": torch.randn(batch, k, 3, s, s) * 10,
         "depth_valid": torch.ones(batch, s, s),
