@@ -20,7 +20,7 @@ from generator.config import load_config
 from trainer.crops import N_INPUT_CHANNELS
 from trainer.losses import keypoint_loss
 from trainer.nets import KeypointExport, KeypointNet
-from trainer.train import channels_last_unsafe, optimisation_step, pick_device, pick_precision
+from trainer.train import optimisation_step, pick_channels_last, pick_device, pick_precision
 
 GOAL_CROPS_S = 60.0
 GOAL_MS = 5.0
@@ -32,7 +32,7 @@ def bench_train(cfg, steps: int, batch: int) -> tuple[float, str]:
     k, s = 11, 128
     net = KeypointNet(k, cfg.net.width, full_res_channels=cfg.net.full_res_channels).to(device)
     # as training decides it (a narrow net would abort in oneDNN's NHWC backward)
-    fmt = torch.contiguous_format if channels_last_unsafe({"keypoints": net}) else torch.channels_last
+    fmt = torch.channels_last if pick_channels_last(cfg, device, {"keypoints": net})[0] else torch.contiguous_format
     net = net.to(memory_format=fmt)
     opt = torch.optim.AdamW(net.parameters(), lr=1e-3)
     rng = np.random.default_rng(0)

@@ -86,6 +86,13 @@ def channels_last_unsafe(models: dict[str, torch.nn.Module]) -> list[str]:
     ]
 
 
+def pick_channels_last(cfg: TrainConfig, device: torch.device, models: dict[str, torch.nn.Module]
+                       ) -> tuple[bool, list[str]]:
+    """Whether training runs channels_last, and the layers that turned it off (the CPU only)."""
+    unsafe = channels_last_unsafe(models) if cfg.channels_last and device.type == "cpu" else []
+    return cfg.channels_last and not unsafe, unsafe
+
+
 def build_models(cfg: TrainConfig, n_kp: int) -> dict[str, torch.nn.Module]:
     return {
         "keypoints": KeypointNet(
@@ -340,10 +347,8 @@ def train(
         raise BinsightError("the dataset changed since this run started (its hash differs)", file=data_dir)
     torch.manual_seed(cfg.seed)
     models = build_models(cfg, len(prep.obj.keypoints))
-    cl = cfg.channels_last
-    unsafe = channels_last_unsafe(models) if cl and device.type == "cpu" else []
+    cl, unsafe = pick_channels_last(cfg, device, models)
     if unsafe:
-        cl = False
         log(f"channels_last off: oneDNN's NHWC backward corrupts memory on {unsafe[0]} "
             f"(1x1 strided, < {ONEDNN_NHWC_MIN_CHANNELS} input channels; oneDNN#6035)")
     log(
