@@ -254,7 +254,9 @@ def on_edge(root: Path, obj: ObjectInfo, instances: list[Instance]) -> np.ndarra
         )
     import trimesh
 
-    axes = principal_axes(np.asarray(trimesh.load(ply, process=False).vertices))
+    from trainer.model_points import eval_points
+
+    axes = principal_axes(eval_points(root, obj.obj_id, trimesh.load(ply, process=False)))
     if not instances:
         return np.zeros(0, bool)
     R_m2w = np.array([np.asarray(i.R_w2c).T @ np.asarray(i.R) for i in instances])

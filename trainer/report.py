@@ -88,13 +88,13 @@ def time_figure(summary: dict, out: Path) -> str:
 def contact_sheet(scene_dir: Path, n_views: int, estimates, outcomes, obj, path: Path) -> str:
     scene = load_scene(scene_dir, n_views)
     tiles = []
-    faces = np.asarray(obj.mesh.faces)
+    verts, faces = np.asarray(obj.mesh.vertices), np.asarray(obj.mesh.faces)
     for v, view in enumerate(scene.views):
         img = cv2.cvtColor(scene.rgb(v), cv2.COLOR_RGB2BGR)
         for e, kind in zip(estimates, outcomes, strict=True):
             R = view.R_w2c @ e.R
             t = view.R_w2c @ e.t + view.t_w2c
-            ras = rust_core.rasterize([(obj.points @ R.T + t, faces)], view.K, scene.width, scene.height)
+            ras = rust_core.rasterize([(verts @ R.T + t, faces)], view.K, scene.width, scene.height)
             m = (ras["index"] >= 0).astype(np.uint8)
             contours, _ = cv2.findContours(m, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
             r, g, b = COLOURS[kind]

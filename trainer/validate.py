@@ -32,6 +32,7 @@ from trainer.fusion_methods import (
     pose_fusion,
     single_view,
 )
+from trainer.model_points import eval_points
 from trainer.oracle import oracle_detections
 from trainer.recrop import Surface, recrop_boxes, refine, suppress_duplicates
 from trainer.rest import RESTS, principal_axes, rests
@@ -46,7 +47,7 @@ class ObjectModel:
     obj_id: int
     diameter: float
     keypoints: np.ndarray
-    points: np.ndarray  # vertices, for ADD
+    points: np.ndarray  # evenly spread over the surface, for ADD and the principal axes (trainer/model_points.py)
     index: rust_core.ModelIndex  # dense samples with normals, for ICP
     symmetries: dict | None
     error_type: str
@@ -75,7 +76,7 @@ def load_object(data: Path, obj_id: int, keypoints: np.ndarray | None, error_pre
                                       for s in e["symmetries_continuous"]],
         }
     error_type = error_pref if error_pref != "auto" else ("adi" if sym else "add")
-    return ObjectModel(obj_id, e["diameter"], np.asarray(keypoints, float), np.asarray(mesh.vertices),
+    return ObjectModel(obj_id, e["diameter"], np.asarray(keypoints, float), eval_points(data, obj_id, mesh),
                        rust_core.ModelIndex(pts, normals), sym, error_type, mesh)
 
 
