@@ -18,6 +18,7 @@ import trimesh
 from generator import atomic
 from generator.config import CadConfig
 from generator.errors import BinsightError
+from generator.eval_model import EVAL_POINTS, eval_mesh
 from generator.mesh_figures import Figures, figures, keypoints
 from generator.mesh_load import check_mesh, load_mesh
 from generator.mesh_repair import RepairReport, repair_mesh
@@ -158,8 +159,28 @@ def write_models(res: IntakeResult, out_dir: str | Path, cfg: CadConfig) -> Path
         "center_index": len(res.keypoints) - 1,
         "method": f"farthest point sampling of {cfg.surface_samples} surface samples (seed {cfg.seed}) + centre",
     }
-    atomic.write_bytes(models / f"{name}.ply", ply_bytes(res.mesh))
+    model_ply = ply_bytes(res.mesh)
+    write_eval_model(trimesh.load(io.BytesIO(model_ply), file_type="ply", process=False), res.obj_id, out, info)
+    atomic.write_bytes(models / f"{name}.ply", model_ply)
     atomic.write_json(models / f"{name}_keypoints.json", keypoints)
     atomic.write_json(models / f"{name}_intake.json", report)
-    atomic.write_json(info_path, info)
+    atomic.write_json(info_path, info)  # last: a listed model has all its files
     return models
+
+
+def write_eval_model(mesh: trimesh.Trimesh, obj_id: int, out: Path, info: dict[str, Any]) -> Path:
+    """DIR/models_eval/: the model resampled evenly (generator/eval_model.py) and the same models_info
+    as models/ (the same diameters and symmetries, so bop_toolkit's thresholds are validate's)."""
+    folder = out / "models_eval"
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise BinsightError(f"cannot create output folder: {e}", file=folder) from None
+    # Sampled from the mesh as models/ stores it, so a dataset's even points are the same whether
+    # validation takes them from models_eval/ or draws them from models/.
+    em = eval_mesh(mesh, EVAL_POINTS, seed=0)
+    buf = io.BytesIO()
+    em.export(buf, file_type="ply", encoding="binary", vertex_normal=False)
+    atomic.write_bytes(folder / f"{model_name(obj_id)}.ply", buf.getvalue())
+    atomic.write_json(folder / "models_info.json", info)
+    return folder

@@ -35,9 +35,19 @@ def check_dataset(root: str | Path) -> DatasetSummary:
         ply = root / "models" / f"obj_{obj_id:06d}.ply"
         if not ply.is_file():
             raise BinsightError(f"model of object {obj_id} listed in {info_path} is missing", file=ply)
+    eval_dir = root / "models_eval"  # optional in BOP; where present it must hold every listed model
+    if eval_dir.is_dir():
+        eval_info = eval_dir / "models_info.json"
+        eval_ids = sorted(bop_io.read_models_info(eval_info))
+        if eval_ids != s.models:
+            raise BinsightError(f"lists objects {eval_ids}, models/ lists {s.models}", file=eval_info)
+        for obj_id in s.models:
+            ply = eval_dir / f"obj_{obj_id:06d}.ply"
+            if not ply.is_file():
+                raise BinsightError(f"evaluation model of object {obj_id} is missing", file=ply)
     if (root / "camera.json").exists():
         bop_io.read_camera(root / "camera.json")
-    for split in sorted(p for p in root.iterdir() if p.is_dir() and p.name not in ("models",)):
+    for split in sorted(p for p in root.iterdir() if p.is_dir() and p.name not in ("models", "models_eval")):
         scenes = sorted(p for p in split.iterdir() if p.is_dir() and p.name.isdigit())
         if not scenes:
             continue

@@ -61,8 +61,9 @@ def test_same_input_gives_identical_files(tmp_path):
                            capture_output=True, text=True)
         assert r.returncode == 0, r.stderr
         assert "symmetry: D6" in r.stdout
-    for f in ("obj_000001.ply", "models_info.json", "obj_000001_keypoints.json"):
-        assert (tmp_path / "a/models" / f).read_bytes() == (tmp_path / "b/models" / f).read_bytes()
+    for f in ("models/obj_000001.ply", "models/models_info.json", "models/obj_000001_keypoints.json",
+              "models_eval/obj_000001.ply", "models_eval/models_info.json"):
+        assert (tmp_path / "a" / f).read_bytes() == (tmp_path / "b" / f).read_bytes(), f
 
 
 def test_second_object_is_added_to_models_info(tmp_path):
@@ -71,3 +72,4 @@ def test_second_object_is_added_to_models_info(tmp_path):
     write_models(intake("nut", cfg, obj_id=2, log=_quiet), tmp_path, cfg)
     info = bop_io.read_models_info(tmp_path / "models" / "models_info.json")
     assert sorted(info) == [1, 2]
+    assert sorted(bop_io.read_models_info(tmp_path / "models_eval" / "models_info.json")) == [1, 2]

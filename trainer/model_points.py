@@ -1,10 +1,9 @@
 """The points that stand for a model's surface in ADD / ADD-S and in its principal axes.
 
-A CAD mesh's vertices are where its tessellation needed them: a bracket's holes and fillets put most
-of them at one end, and ADD averaged over them weighs that end, so a pose 15 mm / 25 degrees off can
-score under 0.1 d. Points spread evenly over the surface weigh every square millimetre alike, which
-is what bop_toolkit gets from BOP's models_eval (uniformly resampled meshes); a dataset that ships
-models_eval/ is evaluated on its vertices, as there.
+A CAD mesh's vertices crowd wherever its tessellation needed them, so ADD over them weighs those
+places (generator/eval_model.py says why that matters). A dataset's models_eval/ holds the model
+resampled evenly, as in BOP, and is scored on its vertices, as bop_toolkit does; a dataset without one
+is scored on the same even points drawn from models/, so adding models_eval/ changes no score.
 """
 
 from __future__ import annotations
@@ -15,21 +14,9 @@ import numpy as np
 import trimesh
 
 from generator.errors import BinsightError
+from generator.eval_model import EVAL_POINTS, surface_points
 
-# Even samples at this count lie ~1.4 mm apart on the 95 mm bracket: ADD's average moves by well under
-# a hundredth of a millimetre between seeds, and 5k points keep scoring a scene in milliseconds.
-EVAL_POINTS = 5000
-
-
-def surface_points(mesh: trimesh.Trimesh, count: int = EVAL_POINTS, seed: int = 0) -> np.ndarray:
-    """(N, 3) points spread evenly over the surface (Poisson-disc by area), the same for the same seed."""
-    if mesh.area <= 0:
-        raise BinsightError("mesh has no surface area to sample", field="faces")
-    pts, _ = trimesh.sample.sample_surface_even(mesh, count, seed=seed)
-    if len(pts) < count // 2:
-        # sample_surface_even rejects points too close to others; a sliver-heavy mesh can lose many.
-        pts, _ = trimesh.sample.sample_surface(mesh, count, seed=seed)
-    return np.asarray(pts, float)
+__all__ = ["EVAL_POINTS", "eval_points", "surface_points"]
 
 
 def eval_points(root: Path, obj_id: int, mesh: trimesh.Trimesh) -> np.ndarray:
