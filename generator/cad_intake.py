@@ -119,26 +119,54 @@ def ply_bytes(mesh: trimesh.Trimesh) -> bytes:
     return buf.getvalue()
 
 
-def write_models(res: IntakeResult, out_dir: str | Path, cfg: CadConfig) -> Path:
-    out = Path(out_dir)
-    models = out / "models"
+def eval_ply_bytes(model_ply: bytes) -> bytes:
+    """models_eval/'s PLY for a model stored as `model_ply` (generator/eval_model.py). Sampled from the
+    mesh as models/ stores it, so a dataset's even points are the same whether validation takes them
+    from models_eval/ or draws them from models/."""
+    mesh = trimesh.load(io.BytesIO(model_ply), file_type="ply", process=False)
+    buf = io.BytesIO()
+    eval_mesh(mesh, EVAL_POINTS, seed=0).export(buf, file_type="ply", encoding="binary", vertex_normal=False)
+    return buf.getvalue()
+
+
+def eval_record(model_ply: bytes, eval_ply: bytes, obj_id: int) -> dict[str, Any]:
+    """What the intake report says of the evaluation model: how it was made and from which model file,
+    so `check_dataset` can tell a models_eval/ PLY that no longer belongs to models/'s."""
+    return {
+        "file": f"models_eval/{model_name(obj_id)}.ply",
+        "points": EVAL_POINTS,
+        "seed": 0,
+        "method": "even surface points (Poisson-disc by area), faces from their Voronoi cells' dual",
+        "sha256": hashlib.sha256(eval_ply).hexdigest(),
+        "model_sha256": hashlib.sha256(model_ply).hexdigest(),
+    }
+
+
+def _read_json(path: Path) -> dict[str, Any]:
     try:
-        models.mkdir(parents=True, exist_ok=True)
-    except OSError as e:
-        raise BinsightError(f"cannot create output folder: {e}", file=models) from None
+        return json.loads(path.read_text())
+    except json.JSONDecodeError as e:
+        raise BinsightError(f"existing file is not valid JSON: {e}", file=path) from None
+
+
+def write_models(res: IntakeResult, out_dir: str | Path, cfg: CadConfig) -> Path:
+    """DIR/models/ (the model, keypoints, intake report, models_info) and DIR/models_eval/.
+
+    Everything is computed before anything is written, and models/models_info.json is written last:
+    an object it lists has all its files. Objects already in models/ whose evaluation model is missing
+    (a dataset from before models_eval/ existed) get theirs too."""
+    out = Path(out_dir)
+    models, evals = out / "models", out / "models_eval"
     name = model_name(res.obj_id)
     info_path = models / "models_info.json"
-    info: dict[str, Any] = {}
-    if info_path.exists():
-        try:
-            info = json.loads(info_path.read_text())
-        except json.JSONDecodeError as e:
-            raise BinsightError(f"existing file is not valid JSON: {e}", file=info_path) from None
+    info: dict[str, Any] = _read_json(info_path) if info_path.exists() else {}
     info[str(res.obj_id)] = models_info_entry(res)
     info = {k: info[k] for k in sorted(info, key=int)}
     src_hash = None
     if not res.source.startswith("embedded:"):
         src_hash = hashlib.sha256(Path(res.source).read_bytes()).hexdigest()
+    model_ply = ply_bytes(res.mesh)
+    eval_ply = eval_ply_bytes(model_ply)
     report = {
         "obj_id": res.obj_id,
         "source": res.source,
@@ -150,6 +178,7 @@ def write_models(res: IntakeResult, out_dir: str | Path, cfg: CadConfig) -> Path
         "figures": asdict(res.figures),
         "symmetry": res.symmetries.summary,
         "config": cfg.model_dump(mode="json"),
+        "eval_model": eval_record(model_ply, eval_ply, res.obj_id),
     }
     keypoints = {
         "obj_id": res.obj_id,
@@ -159,28 +188,36 @@ def write_models(res: IntakeResult, out_dir: str | Path, cfg: CadConfig) -> Path
         "center_index": len(res.keypoints) - 1,
         "method": f"farthest point sampling of {cfg.surface_samples} surface samples (seed {cfg.seed}) + centre",
     }
-    model_ply = ply_bytes(res.mesh)
-    write_eval_model(trimesh.load(io.BytesIO(model_ply), file_type="ply", process=False), res.obj_id, out, info)
+    backfill = {}  # other listed objects without an evaluation model: (eval PLY, their updated report)
+    for key in info:
+        other = int(key)
+        if other == res.obj_id or (evals / f"{model_name(other)}.ply").is_file():
+            continue
+        other_ply = models / f"{model_name(other)}.ply"
+        if not other_ply.is_file():
+            raise BinsightError(f"model of object {other} listed in {info_path} is missing", file=other_ply)
+        other_bytes = other_ply.read_bytes()
+        other_eval = eval_ply_bytes(other_bytes)
+        rpath = models / f"{model_name(other)}_intake.json"
+        other_report = _read_json(rpath) if rpath.is_file() else None
+        if other_report is not None:
+            other_report["eval_model"] = eval_record(other_bytes, other_eval, other)
+        backfill[other] = (other_eval, other_report)
+    for folder in (models, evals):
+        try:
+            folder.mkdir(parents=True, exist_ok=True)
+        except OSError as e:
+            raise BinsightError(f"cannot create output folder: {e}", file=folder) from None
+    # models_eval/ first: until models/models_info.json lists the object, its evaluation model is unused.
+    for other, (other_eval, other_report) in backfill.items():
+        atomic.write_bytes(evals / f"{model_name(other)}.ply", other_eval)
+        if other_report is not None:
+            atomic.write_json(models / f"{model_name(other)}_intake.json", other_report)
+    atomic.write_bytes(evals / f"{name}.ply", eval_ply)
+    # The same models_info as models/ (the same diameters and symmetries: bop_toolkit's thresholds are ours).
+    atomic.write_json(evals / "models_info.json", info)
     atomic.write_bytes(models / f"{name}.ply", model_ply)
     atomic.write_json(models / f"{name}_keypoints.json", keypoints)
     atomic.write_json(models / f"{name}_intake.json", report)
     atomic.write_json(info_path, info)  # last: a listed model has all its files
     return models
-
-
-def write_eval_model(mesh: trimesh.Trimesh, obj_id: int, out: Path, info: dict[str, Any]) -> Path:
-    """DIR/models_eval/: the model resampled evenly (generator/eval_model.py) and the same models_info
-    as models/ (the same diameters and symmetries, so bop_toolkit's thresholds are validate's)."""
-    folder = out / "models_eval"
-    try:
-        folder.mkdir(parents=True, exist_ok=True)
-    except OSError as e:
-        raise BinsightError(f"cannot create output folder: {e}", file=folder) from None
-    # Sampled from the mesh as models/ stores it, so a dataset's even points are the same whether
-    # validation takes them from models_eval/ or draws them from models/.
-    em = eval_mesh(mesh, EVAL_POINTS, seed=0)
-    buf = io.BytesIO()
-    em.export(buf, file_type="ply", encoding="binary", vertex_normal=False)
-    atomic.write_bytes(folder / f"{model_name(obj_id)}.ply", buf.getvalue())
-    atomic.write_json(folder / "models_info.json", info)
-    return folder

@@ -34,7 +34,8 @@ def cmd_cad(args: argparse.Namespace) -> int:
     cfg = load_config(args.config, sets)
     res = intake(args.part, cfg.cad, obj_id=args.obj_id)
     models = write_models(res, args.out, cfg.cad)
-    print(f"wrote {models}/obj_{args.obj_id:06d}.ply, models_info.json, keypoints and intake report")
+    print(f"wrote {models}/obj_{args.obj_id:06d}.ply, models_info.json, keypoints and intake report; "
+          f"models_eval/obj_{args.obj_id:06d}.ply (even surface points for ADD)")
     return 0
 
 

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import hashlib
+import json
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -22,6 +24,38 @@ def _rust_error(e: Exception) -> BinsightError:
     return BinsightError(str(e))
 
 
+def _sha256(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def check_eval_models(root: Path, obj_ids: list[int]) -> None:
+    """models_eval/ (optional in BOP) must hold every object models/ lists, with the same models_info
+    entry, and, where the intake report names the pair, the PLY made from models/'s current one."""
+    folder = root / "models_eval"
+    if not folder.is_dir():
+        return
+    info_path = folder / "models_info.json"
+    bop_io.read_models_info(info_path)  # refuses a malformed one, naming the field
+    info, own = json.loads(info_path.read_text()), json.loads((root / "models" / "models_info.json").read_text())
+    for obj_id in obj_ids:
+        ply = folder / f"obj_{obj_id:06d}.ply"
+        if not ply.is_file():
+            raise BinsightError(f"evaluation model of object {obj_id} is missing", file=ply)
+        report = root / "models" / f"obj_{obj_id:06d}_intake.json"
+        try:
+            rec = json.loads(report.read_text()).get("eval_model") if report.is_file() else None
+        except json.JSONDecodeError as e:
+            raise BinsightError(f"not valid JSON: {e}", file=report) from None
+        if isinstance(rec, dict) and (
+            rec.get("sha256") != _sha256(ply) or rec.get("model_sha256") != _sha256(root / "models" / ply.name)
+        ):
+            raise BinsightError(
+                f"was not made from models/{ply.name} as it is now (an interrupted or older intake); run "
+                "`binsight cad` for the object again", file=ply)
+        if info.get(str(obj_id)) != own[str(obj_id)]:
+            raise BinsightError("differs from models/models_info.json", file=info_path, field=str(obj_id))
+
+
 def check_dataset(root: str | Path) -> DatasetSummary:
     import rust_core
 
@@ -35,16 +69,7 @@ def check_dataset(root: str | Path) -> DatasetSummary:
         ply = root / "models" / f"obj_{obj_id:06d}.ply"
         if not ply.is_file():
             raise BinsightError(f"model of object {obj_id} listed in {info_path} is missing", file=ply)
-    eval_dir = root / "models_eval"  # optional in BOP; where present it must hold every listed model
-    if eval_dir.is_dir():
-        eval_info = eval_dir / "models_info.json"
-        eval_ids = sorted(bop_io.read_models_info(eval_info))
-        if eval_ids != s.models:
-            raise BinsightError(f"lists objects {eval_ids}, models/ lists {s.models}", file=eval_info)
-        for obj_id in s.models:
-            ply = eval_dir / f"obj_{obj_id:06d}.ply"
-            if not ply.is_file():
-                raise BinsightError(f"evaluation model of object {obj_id} is missing", file=ply)
+    check_eval_models(root, s.models)
     if (root / "camera.json").exists():
         bop_io.read_camera(root / "camera.json")
     for split in sorted(p for p in root.iterdir() if p.is_dir() and p.name not in ("models", "models_eval")):

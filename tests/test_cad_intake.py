@@ -73,3 +73,4 @@ def test_second_object_is_added_to_models_info(tmp_path):
     info = bop_io.read_models_info(tmp_path / "models" / "models_info.json")
     assert sorted(info) == [1, 2]
     assert sorted(bop_io.read_models_info(tmp_path / "models_eval" / "models_info.json")) == [1, 2]
+    assert all((tmp_path / "models_eval" / f"obj_00000{i}.ply").is_file() for i in (1, 2))

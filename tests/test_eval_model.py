@@ -9,12 +9,17 @@ import numpy as np
 import pytest
 import trimesh
 
+import trainer.model_points
+from generator import atomic, cad_intake
 from generator.cad_intake import intake, write_models
 from generator.config import CadConfig
 from generator.dataset_check import check_dataset
 from generator.errors import BinsightError
-from generator.eval_model import eval_mesh, surface_points
+from generator.eval_model import FINE_FACE_BUDGET, eval_mesh, fine_mesh, surface_points
+from generator.parts import build_part
 from trainer.model_points import eval_points
+
+CFG = CadConfig(surface_samples=2000, symmetry="none")
 
 
 def _bar_with_a_crowded_end() -> trimesh.Trimesh:
@@ -31,6 +36,11 @@ def _quiet(*_a, **_k):
     pass
 
 
+def _edge_uses(m: trimesh.Trimesh) -> np.ndarray:
+    _, uses = np.unique(np.sort(m.edges, axis=1), axis=0, return_counts=True)
+    return uses
+
+
 def test_the_evaluation_model_is_the_even_points_joined_into_a_surface_that_covers_the_model():
     mesh = _bar_with_a_crowded_end()
     em = eval_mesh(mesh)
@@ -39,32 +49,104 @@ def test_the_evaluation_model_is_the_even_points_joined_into_a_surface_that_cove
     assert 1.8 * len(em.vertices) < len(em.faces) < 2.4 * len(em.vertices)
     assert np.isin(np.arange(len(em.vertices)), em.faces).all()
     assert em.area == pytest.approx(mesh.area, rel=0.05)
-    # Every part of the model is near the evaluation surface (nothing left out), within one spacing.
+    # Both ways within a point spacing: nothing of the model left out, nothing added off it.
     spacing = np.sqrt(mesh.area / len(em.vertices))
-    probe, _ = trimesh.sample.sample_surface(mesh, 3000, seed=5)
-    _, dist, _ = trimesh.proximity.closest_point(em, probe)
-    assert dist.max() < spacing
-    # Its triangles face the way the model's do (bop_toolkit renders it for VSD).
-    _, _, tri = trimesh.proximity.closest_point(mesh, em.triangles_center)
-    assert (np.einsum("ij,ij->i", em.face_normals, mesh.face_normals[tri]) > 0).mean() > 0.95
+    probe, _ = trimesh.sample.sample_surface(mesh, 1000, seed=5)
+    assert trimesh.proximity.closest_point(em, probe)[1].max() < spacing
+    back, _ = trimesh.sample.sample_surface(em, 1000, seed=6)
+    assert trimesh.proximity.closest_point(mesh, back)[1].max() < 0.5 * spacing
+    # Its triangles face the way the model's do.
+    some = np.random.default_rng(7).choice(len(em.faces), 1000, replace=False)
+    _, _, tri = trimesh.proximity.closest_point(mesh, em.triangles_center[some])
+    assert (np.einsum("ij,ij->i", em.face_normals[some], mesh.face_normals[tri]) > 0).mean() > 0.95
 
 
-def test_intake_writes_models_eval_that_validation_scores_on(tmp_path):
-    cfg = CadConfig(surface_samples=2000)
-    write_models(intake("bracket", cfg, obj_id=1, log=_quiet), tmp_path, cfg)
+@pytest.mark.parametrize("part", ["bracket", "gear", "nut"])
+def test_the_embedded_parts_evaluation_models_are_nearly_closed_surfaces(part):
+    mesh = build_part(part)
+    em = eval_mesh(mesh)
+    uses = _edge_uses(em)
+    # Where cells meet at a crease the dual can leave a pinhole: a handful of the ~15k edges, no more.
+    assert (uses == 1).sum() < 0.005 * len(uses) and (uses > 2).sum() < 0.005 * len(uses)
+    assert em.area == pytest.approx(mesh.area, rel=0.05)
+
+
+def test_a_long_thin_cylinder_is_refined_at_a_cost_that_follows_its_area_not_its_slivers():
+    # 512 sides: 2048 faces, each side a sliver 95 mm long and 0.12 mm wide. Splitting each in four until
+    # its edges are short would make ~70M triangles; the refinement makes a strip of each.
+    mesh = trimesh.creation.cylinder(radius=10.0, height=95.0, sections=512)
+    edge = np.sqrt(mesh.area / 5000) / 6
+    _, f = fine_mesh(mesh, edge)
+    assert len(f) < 4 * mesh.area / (np.sqrt(3) / 4 * edge**2)  # a few times an even triangulation's count
+    em = eval_mesh(mesh)
+    assert 1.8 * len(em.vertices) < len(em.faces) < 2.4 * len(em.vertices)
+
+
+def test_an_open_sliver_mesh_is_refined_within_the_face_budget_and_keeps_its_exact_points():
+    mesh = trimesh.creation.cylinder(radius=10.0, height=95.0, sections=512)
+    mesh = trimesh.Trimesh(mesh.vertices, mesh.faces[1:], process=False)  # a hole: not a manifold
+    _, f = fine_mesh(mesh, np.sqrt(mesh.area / 5000) / 6)
+    assert len(f) <= FINE_FACE_BUDGET
+    em = eval_mesh(mesh)
+    # The relaxed refinement joins fewer cells (a coarser surface), but ADD's points are the same.
+    assert np.array_equal(em.vertices, surface_points(mesh)) and len(em.faces) > 0.5 * len(em.vertices)
+
+
+def test_intake_writes_models_eval_that_validation_scores_on(tmp_path, monkeypatch):
+    write_models(intake("bracket", CFG, obj_id=1, log=_quiet), tmp_path, CFG)
     models_info = json.loads((tmp_path / "models" / "models_info.json").read_text())
     assert json.loads((tmp_path / "models_eval" / "models_info.json").read_text()) == models_info
     model = trimesh.load(tmp_path / "models" / "obj_000001.ply", process=False)
     em = trimesh.load(tmp_path / "models_eval" / "obj_000001.ply", process=False)
-    assert len(em.faces) > len(em.vertices) > 4000
-    # The points validation takes from models_eval/ are the ones it would draw from models/ without it.
-    assert np.allclose(eval_points(tmp_path, 1, model), surface_points(model), atol=1e-5)
+    assert len(em.vertices) == 5000 and len(em.faces) > 1.8 * 5000
+    # Its vertices are the even points drawn from models/ (stored as float32)...
+    assert np.allclose(em.vertices, surface_points(model), atol=1e-5)
+    # ...and validation takes them from the file, not by sampling again.
+    monkeypatch.setattr(trainer.model_points, "surface_points", lambda *a, **k: pytest.fail("sampled"))
+    assert np.array_equal(eval_points(tmp_path, 1, model), np.asarray(em.vertices, float))
+    report = json.loads((tmp_path / "models" / "obj_000001_intake.json").read_text())
+    assert report["eval_model"]["file"] == "models_eval/obj_000001.ply" and report["eval_model"]["points"] == 5000
+    assert check_dataset(tmp_path).models == [1]
+
+
+def test_adding_an_object_to_a_dataset_without_models_eval_gives_every_object_its_evaluation_model(tmp_path):
+    write_models(intake("bracket", CFG, obj_id=1, log=_quiet), tmp_path, CFG)
+    first = (tmp_path / "models_eval" / "obj_000001.ply").read_bytes()
+    for p in (tmp_path / "models_eval").iterdir():  # as a dataset written before models_eval/ existed
+        p.unlink()
+    (tmp_path / "models_eval").rmdir()
+    write_models(intake("nut", CFG, obj_id=2, log=_quiet), tmp_path, CFG)
+    assert (tmp_path / "models_eval" / "obj_000001.ply").read_bytes() == first  # the same as made directly
+    assert (tmp_path / "models_eval" / "obj_000002.ply").is_file()
+    assert check_dataset(tmp_path).models == [1, 2]
+
+
+def test_an_intake_interrupted_between_the_two_folders_is_refused_then_finished_by_running_it_again(
+    tmp_path, monkeypatch
+):
+    write_models(intake("bracket", CFG, obj_id=1, log=_quiet), tmp_path, CFG)
+    real = atomic.write_bytes
+
+    def crash_at_the_model(path, data):
+        if "models_eval" not in str(path):
+            raise KeyboardInterrupt
+        real(path, data)
+
+    monkeypatch.setattr(cad_intake.atomic, "write_bytes", crash_at_the_model)
+    nut = intake("nut", CFG, obj_id=1, log=_quiet)  # the same object id, another part
+    with pytest.raises(KeyboardInterrupt):
+        write_models(nut, tmp_path, CFG)
+    # models_eval/ holds the nut, models/ still the bracket: the pair is refused, not scored.
+    with pytest.raises(BinsightError, match="was not made from models/obj_000001.ply") as err:
+        check_dataset(tmp_path)
+    assert str(tmp_path / "models_eval" / "obj_000001.ply") in str(err.value)
+    monkeypatch.setattr(cad_intake.atomic, "write_bytes", real)
+    write_models(nut, tmp_path, CFG)
     assert check_dataset(tmp_path).models == [1]
 
 
 def test_a_models_eval_missing_a_model_is_refused_naming_the_file(tmp_path):
-    cfg = CadConfig(surface_samples=2000, symmetry="none")
-    write_models(intake("bracket", cfg, obj_id=1, log=_quiet), tmp_path, cfg)
+    write_models(intake("bracket", CFG, obj_id=1, log=_quiet), tmp_path, CFG)
     ply = tmp_path / "models_eval" / "obj_000001.ply"
     ply.unlink()
     with pytest.raises(BinsightError, match="evaluation model of object 1 is missing") as err:
@@ -72,13 +154,12 @@ def test_a_models_eval_missing_a_model_is_refused_naming_the_file(tmp_path):
     assert str(ply) in str(err.value)
 
 
-def test_a_models_eval_listing_other_objects_than_models_is_refused_naming_its_info(tmp_path):
-    cfg = CadConfig(surface_samples=2000, symmetry="none")
-    write_models(intake("bracket", cfg, obj_id=1, log=_quiet), tmp_path, cfg)
+def test_a_models_eval_whose_info_differs_from_models_is_refused_naming_the_file_and_object(tmp_path):
+    write_models(intake("bracket", CFG, obj_id=1, log=_quiet), tmp_path, CFG)
     info_path = tmp_path / "models_eval" / "models_info.json"
     info = json.loads(info_path.read_text())
-    info["2"] = info["1"]
+    info["1"]["diameter"] *= 2
     info_path.write_text(json.dumps(info))
-    with pytest.raises(BinsightError, match=r"lists objects \[1, 2\]") as err:
+    with pytest.raises(BinsightError, match="differs from models/models_info.json") as err:
         check_dataset(tmp_path)
-    assert str(info_path) in str(err.value)
+    assert str(info_path) in str(err.value) and "1" in str(err.value)
