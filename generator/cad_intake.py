@@ -18,6 +18,7 @@ import trimesh
 from generator import atomic
 from generator.config import CadConfig
 from generator.errors import BinsightError
+from generator.eval_files import eval_ply_path, eval_record, eval_record_path
 from generator.eval_model import EVAL_POINTS, eval_mesh
 from generator.mesh_figures import Figures, figures, keypoints
 from generator.mesh_load import check_mesh, load_mesh
@@ -119,27 +120,15 @@ def ply_bytes(mesh: trimesh.Trimesh) -> bytes:
     return buf.getvalue()
 
 
-def eval_ply_bytes(model_ply: bytes) -> bytes:
-    """models_eval/'s PLY for a model stored as `model_ply` (generator/eval_model.py). Sampled from the
-    mesh as models/ stores it, so a dataset's even points are the same whether validation takes them
-    from models_eval/ or draws them from models/."""
+def eval_ply_bytes(model_ply: bytes) -> tuple[bytes, dict[str, Any]]:
+    """models_eval/'s PLY for a model stored as `model_ply` (generator/eval_model.py), and how it was made.
+    Sampled from the mesh as models/ stores it, so a dataset's even points are the same whether
+    validation takes them from models_eval/ or draws them from models/."""
     mesh = trimesh.load(io.BytesIO(model_ply), file_type="ply", process=False)
+    em, made = eval_mesh(mesh, EVAL_POINTS, seed=0)
     buf = io.BytesIO()
-    eval_mesh(mesh, EVAL_POINTS, seed=0).export(buf, file_type="ply", encoding="binary", vertex_normal=False)
-    return buf.getvalue()
-
-
-def eval_record(model_ply: bytes, eval_ply: bytes, obj_id: int) -> dict[str, Any]:
-    """What the intake report says of the evaluation model: how it was made and from which model file,
-    so `check_dataset` can tell a models_eval/ PLY that no longer belongs to models/'s."""
-    return {
-        "file": f"models_eval/{model_name(obj_id)}.ply",
-        "points": EVAL_POINTS,
-        "seed": 0,
-        "method": "even surface points (Poisson-disc by area), faces from their Voronoi cells' dual",
-        "sha256": hashlib.sha256(eval_ply).hexdigest(),
-        "model_sha256": hashlib.sha256(model_ply).hexdigest(),
-    }
+    em.export(buf, file_type="ply", encoding="binary", vertex_normal=False)
+    return buf.getvalue(), made
 
 
 def _read_json(path: Path) -> dict[str, Any]:
@@ -166,7 +155,8 @@ def write_models(res: IntakeResult, out_dir: str | Path, cfg: CadConfig) -> Path
     if not res.source.startswith("embedded:"):
         src_hash = hashlib.sha256(Path(res.source).read_bytes()).hexdigest()
     model_ply = ply_bytes(res.mesh)
-    eval_ply = eval_ply_bytes(model_ply)
+    eval_ply, made = eval_ply_bytes(model_ply)
+    records = {res.obj_id: (eval_ply, eval_record(model_ply, eval_ply, res.obj_id, made))}
     report = {
         "obj_id": res.obj_id,
         "source": res.source,
@@ -178,7 +168,6 @@ def write_models(res: IntakeResult, out_dir: str | Path, cfg: CadConfig) -> Path
         "figures": asdict(res.figures),
         "symmetry": res.symmetries.summary,
         "config": cfg.model_dump(mode="json"),
-        "eval_model": eval_record(model_ply, eval_ply, res.obj_id),
     }
     keypoints = {
         "obj_id": res.obj_id,
@@ -188,32 +177,28 @@ def write_models(res: IntakeResult, out_dir: str | Path, cfg: CadConfig) -> Path
         "center_index": len(res.keypoints) - 1,
         "method": f"farthest point sampling of {cfg.surface_samples} surface samples (seed {cfg.seed}) + centre",
     }
-    backfill = {}  # other listed objects without an evaluation model: (eval PLY, their updated report)
-    for key in info:
+    for key in info:  # other listed objects without an evaluation model (a dataset from before models_eval/)
         other = int(key)
-        if other == res.obj_id or (evals / f"{model_name(other)}.ply").is_file():
+        if other in records or eval_ply_path(out, other).is_file():
             continue
         other_ply = models / f"{model_name(other)}.ply"
-        if not other_ply.is_file():
-            raise BinsightError(f"model of object {other} listed in {info_path} is missing", file=other_ply)
-        other_bytes = other_ply.read_bytes()
-        other_eval = eval_ply_bytes(other_bytes)
-        rpath = models / f"{model_name(other)}_intake.json"
-        other_report = _read_json(rpath) if rpath.is_file() else None
-        if other_report is not None:
-            other_report["eval_model"] = eval_record(other_bytes, other_eval, other)
-        backfill[other] = (other_eval, other_report)
+        try:
+            other_bytes = other_ply.read_bytes()
+        except OSError as e:
+            raise BinsightError(f"model of object {other} listed in {info_path} cannot be read: {e}",
+                                file=other_ply) from None
+        other_eval, other_made = eval_ply_bytes(other_bytes)
+        records[other] = (other_eval, eval_record(other_bytes, other_eval, other, other_made))
     for folder in (models, evals):
         try:
             folder.mkdir(parents=True, exist_ok=True)
         except OSError as e:
             raise BinsightError(f"cannot create output folder: {e}", file=folder) from None
-    # models_eval/ first: until models/models_info.json lists the object, its evaluation model is unused.
-    for other, (other_eval, other_report) in backfill.items():
-        atomic.write_bytes(evals / f"{model_name(other)}.ply", other_eval)
-        if other_report is not None:
-            atomic.write_json(models / f"{model_name(other)}_intake.json", other_report)
-    atomic.write_bytes(evals / f"{name}.ply", eval_ply)
+    # models_eval/ first, each PLY before its record: an interruption anywhere up to models/models_info.json
+    # leaves a record that does not match the files, which is refused, until the intake is run again.
+    for obj_id, (ply, record) in sorted(records.items()):
+        atomic.write_bytes(eval_ply_path(out, obj_id), ply)
+        atomic.write_json(eval_record_path(out, obj_id), record)
     # The same models_info as models/ (the same diameters and symmetries: bop_toolkit's thresholds are ours).
     atomic.write_json(evals / "models_info.json", info)
     atomic.write_bytes(models / f"{name}.ply", model_ply)

@@ -2,13 +2,14 @@
 
 from __future__ import annotations
 
-import hashlib
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 from generator import bop_io
 from generator.errors import BinsightError
+from generator.eval_files import current_eval_model, eval_ply_path
 
 
 @dataclass
@@ -24,35 +25,23 @@ def _rust_error(e: Exception) -> BinsightError:
     return BinsightError(str(e))
 
 
-def _sha256(path: Path) -> str:
-    return hashlib.sha256(path.read_bytes()).hexdigest()
+def _raw_info(path: Path) -> dict[int, Any]:
+    bop_io.read_models_info(path)  # refuses a malformed one, naming the field
+    return {int(k): v for k, v in json.loads(path.read_text()).items()}
 
 
 def check_eval_models(root: Path, obj_ids: list[int]) -> None:
     """models_eval/ (optional in BOP) must hold every object models/ lists, with the same models_info
-    entry, and, where the intake report names the pair, the PLY made from models/'s current one."""
+    entry, each PLY made from models/'s current one where binsight's record says what it was made from."""
     folder = root / "models_eval"
     if not folder.is_dir():
         return
     info_path = folder / "models_info.json"
-    bop_io.read_models_info(info_path)  # refuses a malformed one, naming the field
-    info, own = json.loads(info_path.read_text()), json.loads((root / "models" / "models_info.json").read_text())
+    info, own = _raw_info(info_path), _raw_info(root / "models" / "models_info.json")
     for obj_id in obj_ids:
-        ply = folder / f"obj_{obj_id:06d}.ply"
-        if not ply.is_file():
-            raise BinsightError(f"evaluation model of object {obj_id} is missing", file=ply)
-        report = root / "models" / f"obj_{obj_id:06d}_intake.json"
-        try:
-            rec = json.loads(report.read_text()).get("eval_model") if report.is_file() else None
-        except json.JSONDecodeError as e:
-            raise BinsightError(f"not valid JSON: {e}", file=report) from None
-        if isinstance(rec, dict) and (
-            rec.get("sha256") != _sha256(ply) or rec.get("model_sha256") != _sha256(root / "models" / ply.name)
-        ):
-            raise BinsightError(
-                f"was not made from models/{ply.name} as it is now (an interrupted or older intake); run "
-                "`binsight cad` for the object again", file=ply)
-        if info.get(str(obj_id)) != own[str(obj_id)]:
+        if current_eval_model(root, obj_id) is None:
+            raise BinsightError(f"evaluation model of object {obj_id} is missing", file=eval_ply_path(root, obj_id))
+        if info.get(obj_id) != own.get(obj_id):
             raise BinsightError("differs from models/models_info.json", file=info_path, field=str(obj_id))
 
 

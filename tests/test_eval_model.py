@@ -3,6 +3,7 @@ score ADD on the same points."""
 
 from __future__ import annotations
 
+import hashlib
 import json
 
 import numpy as np
@@ -10,7 +11,7 @@ import pytest
 import trimesh
 
 import trainer.model_points
-from generator import atomic, cad_intake
+from generator import atomic, cad_intake, eval_model
 from generator.cad_intake import intake, write_models
 from generator.config import CadConfig
 from generator.dataset_check import check_dataset
@@ -43,8 +44,9 @@ def _edge_uses(m: trimesh.Trimesh) -> np.ndarray:
 
 def test_the_evaluation_model_is_the_even_points_joined_into_a_surface_that_covers_the_model():
     mesh = _bar_with_a_crowded_end()
-    em = eval_mesh(mesh)
+    em, made = eval_mesh(mesh)
     assert np.array_equal(em.vertices, surface_points(mesh))
+    assert made["sampler"] == "poisson-disc by area"  # (its split cap has T-junctions: not a manifold)
     # A closed surface triangulated over V points has about 2V triangles; each point is used.
     assert 1.8 * len(em.vertices) < len(em.faces) < 2.4 * len(em.vertices)
     assert np.isin(np.arange(len(em.vertices)), em.faces).all()
@@ -64,7 +66,8 @@ def test_the_evaluation_model_is_the_even_points_joined_into_a_surface_that_cove
 @pytest.mark.parametrize("part", ["bracket", "gear", "nut"])
 def test_the_embedded_parts_evaluation_models_are_nearly_closed_surfaces(part):
     mesh = build_part(part)
-    em = eval_mesh(mesh)
+    em, made = eval_mesh(mesh)
+    assert made["points_on_faces"] == len(em.vertices) == 5000
     uses = _edge_uses(em)
     # Where cells meet at a crease the dual can leave a pinhole: a handful of the ~15k edges, no more.
     assert (uses == 1).sum() < 0.005 * len(uses) and (uses > 2).sum() < 0.005 * len(uses)
@@ -76,20 +79,30 @@ def test_a_long_thin_cylinder_is_refined_at_a_cost_that_follows_its_area_not_its
     # its edges are short would make ~70M triangles; the refinement makes a strip of each.
     mesh = trimesh.creation.cylinder(radius=10.0, height=95.0, sections=512)
     edge = np.sqrt(mesh.area / 5000) / 6
-    _, f = fine_mesh(mesh, edge)
-    assert len(f) < 4 * mesh.area / (np.sqrt(3) / 4 * edge**2)  # a few times an even triangulation's count
-    em = eval_mesh(mesh)
+    _, f, reached = fine_mesh(mesh, edge)
+    assert reached == edge and len(f) < 4 * mesh.area / (np.sqrt(3) / 4 * edge**2)  # ~ an even triangulation
+    em, _ = eval_mesh(mesh)
     assert 1.8 * len(em.vertices) < len(em.faces) < 2.4 * len(em.vertices)
 
 
 def test_an_open_sliver_mesh_is_refined_within_the_face_budget_and_keeps_its_exact_points():
     mesh = trimesh.creation.cylinder(radius=10.0, height=95.0, sections=512)
     mesh = trimesh.Trimesh(mesh.vertices, mesh.faces[1:], process=False)  # a hole: not a manifold
-    _, f = fine_mesh(mesh, np.sqrt(mesh.area / 5000) / 6)
+    _, f, _ = fine_mesh(mesh, np.sqrt(mesh.area / 5000) / 6)
     assert len(f) <= FINE_FACE_BUDGET
-    em = eval_mesh(mesh)
-    # The relaxed refinement joins fewer cells (a coarser surface), but ADD's points are the same.
-    assert np.array_equal(em.vertices, surface_points(mesh)) and len(em.faces) > 0.5 * len(em.vertices)
+    em, made = eval_mesh(mesh)
+    # The relaxed refinement is coarser than the points (about half of them on no face: a poor surface
+    # for VSD, which the record says), but ADD's points are the same.
+    assert made["fine_edge_relaxed"] and made["fine_edge_mm"] > made["point_spacing_mm"]
+    assert np.array_equal(em.vertices, surface_points(mesh)) and made["points_on_faces"] > 0.3 * 5000
+
+
+def test_a_mesh_over_the_budget_even_unrefined_is_taken_as_it_is(monkeypatch):
+    mesh = trimesh.creation.cylinder(radius=10.0, height=95.0, sections=512)
+    mesh = trimesh.Trimesh(mesh.vertices, mesh.faces[1:], process=False)
+    monkeypatch.setattr(eval_model, "FINE_FACE_BUDGET", 1000)  # fewer than the mesh's own 2047 faces
+    v, f, _ = fine_mesh(mesh, 0.1)
+    assert len(f) == len(mesh.faces) and np.allclose(v, mesh.vertices)
 
 
 def test_intake_writes_models_eval_that_validation_scores_on(tmp_path, monkeypatch):
@@ -104,8 +117,9 @@ def test_intake_writes_models_eval_that_validation_scores_on(tmp_path, monkeypat
     # ...and validation takes them from the file, not by sampling again.
     monkeypatch.setattr(trainer.model_points, "surface_points", lambda *a, **k: pytest.fail("sampled"))
     assert np.array_equal(eval_points(tmp_path, 1, model), np.asarray(em.vertices, float))
-    report = json.loads((tmp_path / "models" / "obj_000001_intake.json").read_text())
-    assert report["eval_model"]["file"] == "models_eval/obj_000001.ply" and report["eval_model"]["points"] == 5000
+    record = json.loads((tmp_path / "models_eval" / "obj_000001_eval.json").read_text())
+    assert record["points"] == 5000 and record["model"] == "models/obj_000001.ply"
+    assert record["sha256"] == hashlib.sha256((tmp_path / "models_eval" / "obj_000001.ply").read_bytes()).hexdigest()
     assert check_dataset(tmp_path).models == [1]
 
 
@@ -118,6 +132,7 @@ def test_adding_an_object_to_a_dataset_without_models_eval_gives_every_object_it
     write_models(intake("nut", CFG, obj_id=2, log=_quiet), tmp_path, CFG)
     assert (tmp_path / "models_eval" / "obj_000001.ply").read_bytes() == first  # the same as made directly
     assert (tmp_path / "models_eval" / "obj_000002.ply").is_file()
+    assert json.loads((tmp_path / "models_eval" / "obj_000001_eval.json").read_text())["obj_id"] == 1
     assert check_dataset(tmp_path).models == [1, 2]
 
 
@@ -140,6 +155,9 @@ def test_an_intake_interrupted_between_the_two_folders_is_refused_then_finished_
     with pytest.raises(BinsightError, match="was not made from models/obj_000001.ply") as err:
         check_dataset(tmp_path)
     assert str(tmp_path / "models_eval" / "obj_000001.ply") in str(err.value)
+    model = trimesh.load(tmp_path / "models" / "obj_000001.ply", process=False)
+    with pytest.raises(BinsightError, match="was not made from"):  # validation does not score on it either
+        eval_points(tmp_path, 1, model)
     monkeypatch.setattr(cad_intake.atomic, "write_bytes", real)
     write_models(nut, tmp_path, CFG)
     assert check_dataset(tmp_path).models == [1]

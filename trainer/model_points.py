@@ -14,6 +14,7 @@ import numpy as np
 import trimesh
 
 from generator.errors import BinsightError
+from generator.eval_files import current_eval_model
 from generator.eval_model import EVAL_POINTS, surface_points
 
 __all__ = ["EVAL_POINTS", "eval_points", "surface_points"]
@@ -22,8 +23,8 @@ __all__ = ["EVAL_POINTS", "eval_points", "surface_points"]
 def eval_points(root: Path, obj_id: int, mesh: trimesh.Trimesh) -> np.ndarray:
     """The points ADD / ADD-S and the principal axes use: models_eval's vertices where the dataset has
     them (BOP's convention), else even surface samples of `mesh`. `root` is the BOP dataset."""
-    ply = Path(root) / "models_eval" / f"obj_{obj_id:06d}.ply"
-    if ply.is_file():
+    ply = current_eval_model(Path(root), obj_id)  # refuses one made from another models/ PLY
+    if ply is not None:
         try:
             verts = np.asarray(trimesh.load(ply, process=False).vertices, float)
         except Exception as e:  # trimesh raises many types for a bad file
