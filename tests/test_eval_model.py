@@ -9,6 +9,7 @@ import json
 import numpy as np
 import pytest
 import trimesh
+from mesh_fixtures import bar_with_a_crowded_end
 
 import trainer.model_points
 from generator import atomic, cad_intake, eval_model
@@ -23,16 +24,6 @@ from trainer.model_points import eval_points
 CFG = CadConfig(surface_samples=2000, symmetry="none")
 
 
-def _bar_with_a_crowded_end() -> trimesh.Trimesh:
-    """A 100 x 20 x 10 mm bar with nearly every vertex on its finely tessellated x = -50 end cap."""
-    bar = trimesh.creation.box(extents=(100.0, 20.0, 10.0))
-    v, f = np.asarray(bar.vertices), np.asarray(bar.faces)
-    for _ in range(5):
-        cap = np.nonzero(np.all(np.isclose(v[f][:, :, 0], -50.0), axis=1))[0]
-        v, f = trimesh.remesh.subdivide(v, f, face_index=cap)
-    return trimesh.Trimesh(v, f, process=False)
-
-
 def _quiet(*_a, **_k):
     pass
 
@@ -43,7 +34,7 @@ def _edge_uses(m: trimesh.Trimesh) -> np.ndarray:
 
 
 def test_the_evaluation_model_is_the_even_points_joined_into_a_surface_that_covers_the_model():
-    mesh = _bar_with_a_crowded_end()
+    mesh = bar_with_a_crowded_end()
     em, made = eval_mesh(mesh)
     assert np.array_equal(em.vertices, surface_points(mesh))
     assert made["sampler"] == "poisson-disc by area"  # (its split cap has T-junctions: not a manifold)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import trimesh
+from mesh_fixtures import bar_with_a_crowded_end
 
 import rust_core
 from generator.cad_intake import intake, write_models
@@ -14,17 +15,6 @@ from trainer.model_points import eval_points, surface_points
 from trainer.validate import load_object
 
 
-def _bar_with_a_crowded_end() -> trimesh.Trimesh:
-    """A 100 x 20 x 10 mm bar whose x = -50 end cap is tessellated finely and the rest with 10 triangles,
-    as CAD exporters do around holes and fillets: nearly every vertex sits on that one end."""
-    bar = trimesh.creation.box(extents=(100.0, 20.0, 10.0))
-    v, f = np.asarray(bar.vertices), np.asarray(bar.faces)
-    for _ in range(5):
-        cap = np.nonzero(np.all(np.isclose(v[f][:, :, 0], -50.0), axis=1))[0]
-        v, f = trimesh.remesh.subdivide(v, f, face_index=cap)
-    return trimesh.Trimesh(v, f, process=False)
-
-
 def _turn_about_the_crowded_end(deg: float) -> tuple[np.ndarray, np.ndarray]:
     R = trimesh.transformations.rotation_matrix(np.radians(deg), [0, 0, 1])[:3, :3]
     pivot = np.array([-50.0, 0.0, 0.0])
@@ -32,7 +22,7 @@ def _turn_about_the_crowded_end(deg: float) -> tuple[np.ndarray, np.ndarray]:
 
 
 def test_add_of_a_turn_about_the_crowded_end_is_the_surface_average_not_the_vertex_average():
-    mesh = _bar_with_a_crowded_end()
+    mesh = bar_with_a_crowded_end()
     assert (np.asarray(mesh.vertices)[:, 0] < -49.9).mean() > 0.95  # the fixture's bias is real
     R, t = _turn_about_the_crowded_end(20.0)
     eye, zero = np.eye(3), np.zeros(3)
@@ -46,19 +36,19 @@ def test_add_of_a_turn_about_the_crowded_end_is_the_surface_average_not_the_vert
 
 
 def test_the_principal_axes_of_even_points_are_the_shapes_not_the_tessellations():
-    mesh = _bar_with_a_crowded_end()
+    mesh = bar_with_a_crowded_end()
     pts = surface_points(mesh)
     assert np.linalg.norm(pts.mean(0)) < 1.0  # the bar's centre, where the vertices' mean is at x ~ -49
     assert np.linalg.norm(np.asarray(mesh.vertices).mean(0)) > 40.0
 
 
 def test_the_same_seed_gives_the_same_points():
-    mesh = _bar_with_a_crowded_end()
+    mesh = bar_with_a_crowded_end()
     assert np.array_equal(surface_points(mesh, seed=3), surface_points(mesh, seed=3))
 
 
 def test_a_dataset_with_models_eval_is_scored_on_its_vertices(tmp_path):
-    mesh = _bar_with_a_crowded_end()
+    mesh = bar_with_a_crowded_end()
     dense = trimesh.creation.box(extents=(100.0, 20.0, 10.0)).subdivide().subdivide()
     (tmp_path / "models_eval").mkdir()
     dense.export(tmp_path / "models_eval" / "obj_000001.ply")
@@ -72,7 +62,7 @@ def test_a_broken_models_eval_file_is_refused_with_its_path(tmp_path):
     bad = tmp_path / "models_eval" / "obj_000001.ply"
     bad.write_bytes(b"ply\nformat ascii 1.0\nelement vertex 3\n")  # truncated header
     with pytest.raises(BinsightError) as err:
-        eval_points(tmp_path, 1, _bar_with_a_crowded_end())
+        eval_points(tmp_path, 1, bar_with_a_crowded_end())
     assert str(bad) in str(err.value)
 
 
