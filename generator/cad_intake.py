@@ -18,7 +18,7 @@ import trimesh
 from generator import atomic
 from generator.config import CadConfig
 from generator.errors import BinsightError
-from generator.eval_files import eval_ply_path, eval_record, eval_record_path
+from generator.eval_files import eval_ply_path, eval_record, eval_record_path, made_from, sha256
 from generator.eval_model import EVAL_POINTS, eval_mesh
 from generator.mesh_figures import Figures, figures, keypoints
 from generator.mesh_load import check_mesh, load_mesh
@@ -155,8 +155,11 @@ def write_models(res: IntakeResult, out_dir: str | Path, cfg: CadConfig) -> Path
     if not res.source.startswith("embedded:"):
         src_hash = hashlib.sha256(Path(res.source).read_bytes()).hexdigest()
     model_ply = ply_bytes(res.mesh)
-    eval_ply, made = eval_ply_bytes(model_ply)
-    records = {res.obj_id: (eval_ply, eval_record(model_ply, eval_ply, res.obj_id, made))}
+    records = {}  # objects whose evaluation model is (re)made: (its PLY, its record)
+    # Every `binsight generate` runs the intake again; an evaluation model already made from these bytes stays.
+    if not made_from(out, res.obj_id, sha256(model_ply)):
+        eval_ply, made = eval_ply_bytes(model_ply)
+        records[res.obj_id] = (eval_ply, eval_record(model_ply, eval_ply, res.obj_id, made))
     report = {
         "obj_id": res.obj_id,
         "source": res.source,
@@ -179,7 +182,7 @@ def write_models(res: IntakeResult, out_dir: str | Path, cfg: CadConfig) -> Path
     }
     for key in info:  # other listed objects without an evaluation model (a dataset from before models_eval/)
         other = int(key)
-        if other in records or eval_ply_path(out, other).is_file():
+        if other == res.obj_id or eval_ply_path(out, other).is_file():
             continue
         other_ply = models / f"{model_name(other)}.ply"
         try:

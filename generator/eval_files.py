@@ -38,26 +38,35 @@ def eval_record(model_ply: bytes, eval_ply: bytes, obj_id: int, made: dict[str, 
     }
 
 
+def made_from(root: Path, obj_id: int, model_sha256: str) -> bool:
+    """Whether models_eval/ holds the object's PLY as binsight's record says it made it from a models/ PLY
+    with this SHA-256 (False without a PLY or a record)."""
+    ply, rec_path = eval_ply_path(root, obj_id), eval_record_path(root, obj_id)
+    if not (ply.is_file() and rec_path.is_file()):
+        return False
+    try:
+        rec = json.loads(rec_path.read_text())
+        if not isinstance(rec, dict):
+            raise BinsightError("expected a JSON object", file=rec_path)
+        return rec.get("model_sha256") == model_sha256 and rec.get("sha256") == sha256(ply.read_bytes())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
+        raise BinsightError(f"cannot read the evaluation model's record: {e}", file=rec_path) from None
+
+
 def current_eval_model(root: Path, obj_id: int) -> Path | None:
     """models_eval/'s PLY of the object if the dataset has one, refusing one that binsight's record says
     was made from another models/ PLY than the one there now; None without one."""
     ply = eval_ply_path(root, obj_id)
     if not ply.is_file():
         return None
-    rec_path = eval_record_path(root, obj_id)
-    if not rec_path.is_file():
+    if not eval_record_path(root, obj_id).is_file():
         return ply
+    model = Path(root) / "models" / f"obj_{obj_id:06d}.ply"
     try:
-        rec = json.loads(rec_path.read_text())
-        if not isinstance(rec, dict):
-            raise BinsightError("expected a JSON object", file=rec_path)
-        model = Path(root) / "models" / f"obj_{obj_id:06d}.ply"
-        fresh = rec.get("sha256") == sha256(ply.read_bytes()) and (
-            model.is_file() and rec.get("model_sha256") == sha256(model.read_bytes())
-        )
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
-        raise BinsightError(f"cannot read the evaluation model's record: {e}", file=rec_path) from None
-    if not fresh:
+        model_sha = sha256(model.read_bytes())
+    except OSError:
+        model_sha = ""
+    if not made_from(root, obj_id, model_sha):
         raise BinsightError(
             f"was not made from models/obj_{obj_id:06d}.ply as it is now (an interrupted intake?); run "
             "`binsight cad` or `binsight generate` for the dataset again", file=ply)
