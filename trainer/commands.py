@@ -27,8 +27,17 @@ def cmd_export(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_keep(args: argparse.Namespace) -> int:
+    from trainer.keep import keep_run
+
+    kept = keep_run(args.run, args.out, half=args.half)
+    print(f"kept {args.run} (step {kept['global_step']}, {kept['weights_dtype']}) in {args.out}: "
+          f"{kept['bytes'] / 2**20:.1f} MiB")
+    return 0
+
+
 def register(sub: argparse._SubParsersAction, common: Callable[[argparse.ArgumentParser], None]) -> None:
-    """Adds `train` and `export` to the `binsight` parser."""
+    """Adds `train`, `export` and `keep` to the `binsight` parser."""
     t = sub.add_parser(
         "train",
         help="train the detector and the keypoint network on a BOP dataset, then export them to ONNX",
@@ -55,3 +64,15 @@ def register(sub: argparse._SubParsersAction, common: Callable[[argparse.Argumen
     e.add_argument("--run", required=True, metavar="RUN", help="run folder written by `binsight train`")
     common(e)
     e.set_defaults(func=cmd_export)
+
+    k = sub.add_parser(
+        "keep",
+        help="copy a finished run's networks without the optimiser's state (to ship, or for a later --init)",
+        description="Write DEST/checkpoint.pt: RUN's weights, config, keypoints and history, without what only "
+        "a resume needs (about a third of the size; half that again with --half). `binsight export --run DEST` "
+        "and `binsight train --init DEST` read it; it cannot be resumed.",
+    )
+    k.add_argument("--run", required=True, metavar="RUN", help="finished run folder")
+    k.add_argument("--out", required=True, metavar="DEST", help="new folder for the kept checkpoint")
+    k.add_argument("--half", action="store_true", help="round the weights to float16 (for an --init)")
+    k.set_defaults(func=cmd_keep)

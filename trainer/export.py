@@ -102,7 +102,8 @@ def model_card(state: dict[str, Any]) -> dict[str, Any]:
         "dataset": {"path": state["data_dir"], "hash": state["dataset_hash"], **state["split"]},
         "metrics": last,
         "training": {"global_step": state["global_step"], "finished": state["finished"]}
-        | ({"init": {k: state["init"][k] for k in ("run", "global_step", "dataset_hash")}} if "init" in state else {}),
+        | ({"init": {k: state["init"][k] for k in ("run", "global_step", "dataset_hash")}} if "init" in state else {})
+        | ({"kept": state["kept"]} if "kept" in state else {}),  # weights from `binsight keep`
         "config": state["config"]["train"],
     }
 
