@@ -47,3 +47,22 @@ def test_a_fine_tune_on_fewer_scenes_than_the_run_before_is_refused_naming_the_f
     with pytest.raises(BinsightError) as e:
         load_config(None, ["demo.fine_tunes=[{train_scenes: 40}]"])
     assert "demo.fine_tunes.0.keypoint_epochs" in str(e.value)
+
+
+def test_a_finished_later_network_skips_the_steps_before_it(tmp_path, calls, monkeypatch):
+    # As when run_ft1 is a `binsight keep` copy restored on a fresh machine: the first network is not
+    # trained again, and only the scenes the next fine-tune needs are generated.
+    generated: list[tuple[str, int]] = []
+    monkeypatch.setattr(demo, "generate", lambda cfg, data, split, preview=False:
+                        generated.append((split, cfg.generate.scenes)))
+    import trainer.validate
+
+    monkeypatch.setattr(trainer.validate, "validate", lambda cfg, data, run, report, split, baselines:
+                        calls.append(("validate", run.name)) or {})
+    cfg = load_config(None, ["demo.train_scenes=4", "demo.test_scenes=2",
+                             "demo.fine_tunes=[{train_scenes: 6, keypoint_epochs: 1},"
+                             " {train_scenes: 8, keypoint_epochs: 1}]"])
+    _checkpoint(tmp_path / "run_ft1", finished=True, card=False)
+    demo.run_demo(cfg, tmp_path, log=lambda *_: None)
+    assert generated == [("test", 2), ("train_pbr", 8)]
+    assert calls == [("export", "run_ft1"), ("train", "run_ft2", False, "run_ft1"), ("validate", "run_ft2")]

@@ -26,35 +26,47 @@ def _train_once(data: Path, run: Path, cfg: Config, init: Path | None) -> None:
         export_run(run)
 
 
+def _finished(run: Path) -> bool:
+    from trainer.train import CHECKPOINT, load_checkpoint
+
+    return (run / CHECKPOINT).is_file() and bool(load_checkpoint(run).get("finished"))
+
+
 def run_demo(cfg: Config, out: str | Path, log=print) -> dict:
     out = Path(out)
-    data, run, report = out / "data", out / "run", out / "report"
+    data, report = out / "data", out / "report"
     times: dict[str, float] = {}
-    t = time.time()
+    # The recipe's steps: (training scenes, config, run folder), each step's run the next one's init.
+    steps = [(cfg.demo.train_scenes, cfg, out / "run")]
+    for i, ft in enumerate(cfg.demo.fine_tunes, 1):
+        ft_cfg = cfg.model_copy(deep=True)
+        ft_cfg.train.keypoints.epochs, ft_cfg.train.keypoints.lr = ft.keypoint_epochs, ft.keypoint_lr
+        ft_cfg.train.detector.epochs, ft_cfg.train.detector.lr = ft.detector_epochs, ft.detector_lr
+        steps.append((ft.train_scenes, ft_cfg, out / f"run_ft{i}"))
+    # A finished later network (one this machine trained, or a `binsight keep` copy restored into its run
+    # folder) makes the steps before it unneeded: the recipe goes on from the last finished one.
+    first = max((i for i, (_, _, r) in enumerate(steps) if _finished(r)), default=0)
     train_cfg = cfg.model_copy(deep=True)
-    train_cfg.generate.scenes = cfg.demo.train_scenes
-    generate(train_cfg, data, "train_pbr")
-    times["generate train_pbr"] = time.time() - t
+    if first == 0:
+        t = time.time()
+        train_cfg.generate.scenes = steps[0][0]
+        generate(train_cfg, data, "train_pbr")
+        times["generate train_pbr"] = time.time() - t
     t = time.time()
     test_cfg = cfg.model_copy(deep=True)
     test_cfg.generate.scenes = cfg.demo.test_scenes
     generate(test_cfg, data, "test", preview=True)
     times["generate test"] = time.time() - t
-    t = time.time()
-    _train_once(data, run, cfg, None)
-    times["train + export"] = time.time() - t
-    for i, ft in enumerate(cfg.demo.fine_tunes, 1):
+    for i in range(first, len(steps)):
+        scenes, step_cfg, run = steps[i]
+        if i > first:
+            t = time.time()
+            train_cfg.generate.scenes = scenes
+            generate(train_cfg, data, "train_pbr")
+            times[f"generate train_pbr to {scenes}"] = time.time() - t
         t = time.time()
-        train_cfg.generate.scenes = ft.train_scenes
-        generate(train_cfg, data, "train_pbr")
-        times[f"generate train_pbr to {ft.train_scenes}"] = time.time() - t
-        t = time.time()
-        ft_cfg = cfg.model_copy(deep=True)
-        ft_cfg.train.keypoints.epochs, ft_cfg.train.keypoints.lr = ft.keypoint_epochs, ft.keypoint_lr
-        ft_cfg.train.detector.epochs, ft_cfg.train.detector.lr = ft.detector_epochs, ft.detector_lr
-        init, run = run, out / f"run_ft{i}"
-        _train_once(data, run, ft_cfg, init)
-        times[f"fine-tune {i} + export"] = time.time() - t
+        _train_once(data, run, step_cfg, steps[i - 1][2] if i else None)
+        times[("fine-tune {i} + export" if i else "train + export").format(i=i)] = time.time() - t
     t = time.time()
     from trainer.validate import validate
 
