@@ -69,8 +69,8 @@ def register(sub: argparse._SubParsersAction, common: Callable[[argparse.Argumen
         "keep",
         help="copy a finished run's networks without the optimiser's state (to ship, or for a later --init)",
         description="Write DEST/checkpoint.pt: RUN's weights, config, keypoints and history, without what only "
-        "a resume needs (about a third of the size; half that again with --half). `binsight export --run DEST` "
-        "and `binsight train --init DEST` read it; it cannot be resumed.",
+        "a resume needs (the random states; a cut run's optimiser state); --half halves it. "
+        "`binsight export --run DEST` and `binsight train --init DEST` read it; it cannot be resumed.",
     )
     k.add_argument("--run", required=True, metavar="RUN", help="finished run folder")
     k.add_argument("--out", required=True, metavar="DEST", help="new folder for the kept checkpoint")

@@ -5,7 +5,7 @@ starts from the network before it).
 The kept folder holds a checkpoint.pt that `binsight export` and `binsight train --init` read like any
 finished run's: the weights (optionally rounded to float16, half the size), the config, the part's
 keypoints, the dataset's hash and the training history. What it drops is what only a resume needs
-(the optimiser's moments, the schedule, the random states), so a kept run cannot be resumed."""
+(the optimiser's moments and schedule of a cut run, the random states), so a kept run cannot be resumed."""
 
 from __future__ import annotations
 

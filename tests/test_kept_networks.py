@@ -1,0 +1,37 @@
+"""The networks kept in bench/networks/ (the benchmark recipe's finished steps, `binsight keep`) still fit
+the recipe: each loads as an --init of configs/bench_paper.yaml on the embedded part it was trained for,
+so a change to the preset's networks or to the part's keypoints cannot strand them unnoticed."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from generator.cad_intake import intake
+from generator.config import load_config
+from trainer.dataset import ObjectInfo
+from trainer.train import CHECKPOINT, build_models, init_from, load_checkpoint
+
+REPO = Path(__file__).resolve().parents[1]
+KEPT = sorted((REPO / "bench" / "networks").glob(f"*/{CHECKPOINT}"))
+
+
+def test_the_repository_keeps_the_recipes_networks():
+    assert KEPT, "bench/networks/ holds no kept network"
+
+
+@pytest.mark.parametrize("path", KEPT, ids=[p.parent.name for p in KEPT])
+def test_kept_network_starts_a_fine_tune_of_the_bench_preset(path):
+    state = load_checkpoint(path.parent)
+    assert state["finished"] and "kept" in state and "optimizer" not in state
+    meta = json.loads((path.parent / "network.json").read_text())
+    assert meta["global_step"] == state["global_step"]
+    cfg = load_config(str(REPO / "configs" / "bench_paper.yaml"), [f"generate.part={meta['part']}"])
+    res = intake(meta["part"], cfg.cad, log=lambda *_: None)
+    obj = ObjectInfo(obj_id=1, keypoints=res.keypoints, center_index=len(res.keypoints) - 1,
+                     diameter=float(res.figures.diameter), symmetries_discrete=[], symmetries_continuous=[])
+    models = build_models(cfg.train, len(res.keypoints))
+    got = init_from(path.parent, models, cfg, obj)  # refuses another network config or other keypoints
+    assert got["finished"] and got["global_step"] == meta["global_step"]
