@@ -16,11 +16,11 @@ def _train_once(data: Path, run: Path, cfg: Config, init: Path | None) -> None:
     (A finished run is not resumed: a later fine-tune may have added scenes since, and a resumed run
     refuses a changed dataset.)"""
     from trainer.export import export_run
-    from trainer.train import CHECKPOINT, load_checkpoint, train
+    from trainer.train import CHECKPOINT, train
 
     if not (run / CHECKPOINT).exists():
         train(data, run, cfg, init=init)
-    elif not load_checkpoint(run).get("finished"):
+    elif not _finished(run):
         train(data, run, cfg, resume=True)
     elif not (run / "model_card.json").exists():  # killed while exporting (the card is written last)
         export_run(run)
@@ -66,7 +66,7 @@ def run_demo(cfg: Config, out: str | Path, log=print) -> dict:
             times[f"generate train_pbr to {scenes}"] = time.time() - t
         t = time.time()
         _train_once(data, run, step_cfg, steps[i - 1][2] if i else None)
-        times[("fine-tune {i} + export" if i else "train + export").format(i=i)] = time.time() - t
+        times[f"fine-tune {i} + export" if i else "train + export"] = time.time() - t
     t = time.time()
     from trainer.validate import validate
 

@@ -9,16 +9,14 @@ keypoints, the dataset's hash and the training history. What it drops is what on
 
 from __future__ import annotations
 
-import hashlib
-import io
 from pathlib import Path
 from typing import Any
 
 import torch
 
-from generator import atomic
 from generator.errors import BinsightError
-from trainer.train import CHECKPOINT, load_checkpoint
+from generator.eval_files import sha256
+from trainer.train import CHECKPOINT, load_checkpoint, save_checkpoint
 
 # Everything a resume alone reads; the rest of a checkpoint is what export and --init need.
 RESUME_ONLY = ("optimizer", "scheduler", "rng")
@@ -38,19 +36,15 @@ def keep_run(run: str | Path, dest: str | Path, half: bool = False) -> dict[str,
     if "models" not in state or not state.get("finished"):
         raise BinsightError("only a finished run can be kept (resume it first: `binsight train --resume`)",
                             file=src_path)
-    if dest.resolve() == run.resolve():
-        raise BinsightError("keep writes a new folder; DEST is the run itself", file=dest)
-    if (dest / CHECKPOINT).exists():
+    if (dest / CHECKPOINT).exists():  # also DEST = RUN
         raise BinsightError("DEST already holds a checkpoint; choose an empty folder", file=dest / CHECKPOINT)
     dtype = torch.float16 if half else torch.float32
     kept = {k: v for k, v in state.items() if k not in RESUME_ONLY}
     kept["models"] = {k: _cast(m, dtype) for k, m in state["models"].items()}
     kept["kept"] = {
         "from": str(run.resolve()),
-        "checkpoint_sha256": hashlib.sha256(src_path.read_bytes()).hexdigest(),
+        "checkpoint_sha256": sha256(src_path.read_bytes()),
         "weights_dtype": str(dtype).removeprefix("torch."),
     }
-    buf = io.BytesIO()
-    torch.save(kept, buf)
-    atomic.write_bytes(dest / CHECKPOINT, buf.getvalue())
-    return kept["kept"] | {"bytes": len(buf.getvalue()), "global_step": int(state["global_step"])}
+    save_checkpoint(dest, kept)
+    return kept["kept"] | {"bytes": (dest / CHECKPOINT).stat().st_size, "global_step": int(state["global_step"])}
