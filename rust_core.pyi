@@ -179,7 +179,8 @@ def refine_depth(
     (search along the contour's normal), edge_kernel_px=1.5 (Tukey scale at tau_end, wider by
     tau / tau_end before), edge_min_gradient=3.0, edge_occlusion_mm=5.0 (a contour with measured
     depth this much nearer is hidden), edge_sigma_px=1.0 (blur before the gradient); the turn search
-    (off at search_steps=0): search_steps, search_step_deg=8, search_refine_each, search_below_pixels,
+    (off at search_steps=0 with no shifts): search_steps, search_step_deg=8, search_shift_mm=[] (the
+    start also moved by +-d mm along each principal axis, each d > 0), search_refine_each, search_below_pixels,
     search_rounds=1, search_margin=0 and search_margin_fraction=0 (a turn must beat the best support
     by margin + fraction x that support), search_iterations (rust_core DepthRefineParams). One dict
     per pose: {"R", "t", "success", "pixels", "rmse", "edges", "iterations", "support"}."""

@@ -100,7 +100,8 @@ def depth_refine_params(cfg: DepthRefineConfig) -> dict:
             "edge_kernel_px": cfg.edge_kernel_px, "edge_min_gradient": cfg.edge_min_gradient,
             "edge_occlusion_mm": cfg.edge_occlusion_mm, "edge_sigma_px": cfg.edge_sigma_px,
             "keep_last_supported": cfg.keep_last_supported, "search_steps": cfg.search_steps,
-            "search_step_deg": cfg.search_step_deg, "search_refine_each": cfg.search_refine_each,
+            "search_step_deg": cfg.search_step_deg,
+            "search_shift_mm": list(cfg.search_shift_mm), "search_refine_each": cfg.search_refine_each,
             "search_below_pixels": cfg.search_below_pixels, "search_rounds": cfg.search_rounds,
             "search_margin": cfg.search_margin, "search_margin_fraction": cfg.search_margin_fraction,
             "search_iterations": cfg.search_iterations}

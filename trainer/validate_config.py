@@ -112,6 +112,10 @@ class DepthRefineConfig(Section):
     # the oracle stays at 0.340 mm: the margin for who would rather never move a near-exact pose).
     search_steps: int = Field(3, ge=0, le=20)
     search_step_deg: float = Field(8.0, gt=0, le=90)
+    # The search's shifts (session 32): the method's pose also moved along each principal axis by
+    # +-d mm for each d listed, beside the turns (a part on its edge slides along its long axis as
+    # easily as it turns about it). Empty = turns only.
+    search_shift_mm: list[float] = Field(default_factory=list, max_length=10)
     # Refine every turn (not only the best supported before refinement) and keep the refined pose
     # best supported in the tau_end band, if it beats the start's own refinement by search_margin;
     # while a turn wins, search again about the winner, up to search_rounds. Each turn runs
@@ -145,6 +149,8 @@ class DepthRefineConfig(Section):
             raise ValueError("tau_end_mm must not exceed tau_start_mm")
         if self.search_steps * self.search_step_deg > 180:
             raise ValueError("search_steps x search_step_deg must not exceed 180")
+        if not all(0 < d <= 50 for d in self.search_shift_mm):
+            raise ValueError("search_shift_mm: every shift must be in (0, 50] mm")
         return self
 
 

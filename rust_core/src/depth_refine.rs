@@ -145,6 +145,10 @@ pub struct DepthRefineParams {
     /// is kept. 0 steps = off.
     pub search_steps: usize,
     pub search_step_deg: f64,
+    /// The search's shifts: the start also moved along each principal axis by +-d mm for each d
+    /// here (none = turns only). A part on its edge slides along its long axis as easily as it
+    /// turns about it: the stereo sees a thin strip, its ends' outline holds the slide.
+    pub search_shift_mm: Vec<f64>,
     /// Refine every turn, not only the best-supported one, and keep the refined pose best
     /// supported within `tau_end` (the start's refinement among them): a turn's support before
     /// refinement says little when its outline is several px off.
@@ -186,6 +190,7 @@ impl Default for DepthRefineParams {
             keep_last_supported: false,
             search_steps: 0,
             search_step_deg: 8.0,
+            search_shift_mm: Vec::new(),
             search_refine_each: false,
             search_below_pixels: 0,
             search_rounds: 1,
@@ -216,6 +221,16 @@ impl DepthRefineParams {
             return Err(CoreError::input(
                 "search_step_deg",
                 "must be > 0 with search_steps x search_step_deg <= 180",
+            ));
+        }
+        if !self
+            .search_shift_mm
+            .iter()
+            .all(|&d| d > 0.0 && d.is_finite())
+        {
+            return Err(CoreError::input(
+                "search_shift_mm",
+                "every shift must be a finite number > 0",
             ));
         }
         for (v, name) in [
@@ -550,7 +565,13 @@ fn turned(pose: &Pose, centroid: &Vector3<f64>, axis: &Vector3<f64>, angle: f64)
     Pose::new(pose.r * ra, pose.t + pose.r * (centroid - ra * centroid))
 }
 
-/// `refine_one` from the start and, with the turn search on, from its best-supported turn.
+/// `pose` moved by `d` mm along the model's `axis`.
+fn shifted(pose: &Pose, axis: &Vector3<f64>, d: f64) -> Pose {
+    Pose::new(pose.r, pose.t + pose.r * (axis * d))
+}
+
+/// `refine_one` from the start and, with the turn search on, from its best-supported turn (or
+/// shift).
 // (a thin part's keypoints lie near its long axis, so a fused pose can be turned tens of degrees
 // about it and still count as correct; from there few pixels agree and the refinement gives up)
 fn refine_searched(
@@ -563,15 +584,20 @@ fn refine_searched(
     let base = refine_one(mesh, views, grads, start, p);
     let well_seen =
         p.search_below_pixels > 0 && base.success && base.pixels >= p.search_below_pixels;
-    if p.search_steps == 0 || well_seen {
+    if (p.search_steps == 0 && p.search_shift_mm.is_empty()) || well_seen {
         return base;
     }
     let step = p.search_step_deg.to_radians();
     let turns = |from: Pose| {
         mesh.axes.iter().flat_map(move |axis| {
-            (1..=p.search_steps).flat_map(move |k| {
+            let turns = (1..=p.search_steps).flat_map(move |k| {
                 [-1.0, 1.0].map(|sign| turned(&from, &mesh.centroid, axis, sign * k as f64 * step))
-            })
+            });
+            let shifts = p
+                .search_shift_mm
+                .iter()
+                .flat_map(move |&d| [-1.0, 1.0].map(|sign| shifted(&from, axis, sign * d)));
+            turns.chain(shifts)
         })
     };
     let end = |r: &Refined| support(mesh, views, grads, &r.pose, p.tau_end, p);
@@ -952,6 +978,62 @@ mod tests {
         };
         let e = refine_depth(&mesh, &v, &[start], &bad).unwrap_err();
         assert!(e.to_string().contains("search_step_deg"), "{e}");
+    }
+
+    #[test]
+    fn a_start_slid_along_the_long_axis_is_brought_home_by_the_searchs_shifts() {
+        // Slid 14 mm along the L's long axis: its own refinement stalls ~4 mm short (the slab's
+        // depth agrees all along it), and no turn about the centroid undoes a slide; a shift of
+        // 8 mm lands within the refinement's reach. Turns and shifts together still find the
+        // turned start.
+        let (mesh, truth, cams, depths, turned_start) = l_part_turned_40_deg_about_its_long_axis();
+        let v = views(&cams, &depths);
+        let start = shifted(&truth, &mesh.axes[0], 14.0);
+        let plain = DepthRefineParams {
+            min_pixels: 3000,
+            ..to_convergence()
+        };
+        let own = &refine_depth(&mesh, &v, &[start], &plain).unwrap()[0];
+        assert!(
+            own.success && (own.pose.t - truth.t).norm() > 1.0,
+            "{own:?}"
+        );
+        let turns = DepthRefineParams {
+            search_steps: 3,
+            search_refine_each: true,
+            search_iterations: 10,
+            search_rounds: 3,
+            ..plain
+        };
+        let t = &refine_depth(&mesh, &v, &[start], &turns).unwrap()[0];
+        assert!((t.pose.t - truth.t).norm() > 1.0, "{t:?}");
+        let both = DepthRefineParams {
+            search_shift_mm: vec![4.0, 8.0],
+            ..turns.clone()
+        };
+        let r = &refine_depth(&mesh, &v, &[start, turned_start, off(&truth)], &both).unwrap();
+        assert_near(&r[0], &truth, 0.02, 0.02);
+        assert_near(&r[1], &truth, 0.02, 0.02);
+        assert_near(&r[2], &truth, 0.02, 0.02);
+        // Shifts alone (no turns) search too.
+        let only = DepthRefineParams {
+            search_steps: 0,
+            ..both.clone()
+        };
+        assert_near(
+            &refine_depth(&mesh, &v, &[start], &only).unwrap()[0],
+            &truth,
+            0.02,
+            0.02,
+        );
+        for bad in [0.0, -2.0, f64::NAN] {
+            let q = DepthRefineParams {
+                search_shift_mm: vec![4.0, bad],
+                ..both.clone()
+            };
+            let e = refine_depth(&mesh, &v, &[start], &q).unwrap_err();
+            assert!(e.to_string().contains("search_shift_mm"), "{e}");
+        }
     }
 
     #[test]

@@ -1028,6 +1028,10 @@ fn refine_depth<'py>(
         keep_last_supported: kw.bool("keep_last_supported", b.keep_last_supported)?,
         search_steps: kw.usize("search_steps", b.search_steps)?,
         search_step_deg: kw.f64("search_step_deg", b.search_step_deg)?,
+        search_shift_mm: match kw.get("search_shift_mm")? {
+            Some(v) => vec1(&v, "search_shift_mm")?,
+            None => b.search_shift_mm.clone(),
+        },
         search_refine_each: kw.bool("search_refine_each", b.search_refine_each)?,
         search_below_pixels: kw.usize("search_below_pixels", b.search_below_pixels)?,
         search_rounds: kw.usize("search_rounds", b.search_rounds)?,
