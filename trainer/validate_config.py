@@ -114,7 +114,10 @@ class DepthRefineConfig(Section):
     search_step_deg: float = Field(8.0, gt=0, le=90)
     # The search's shifts (session 32): the method's pose also moved along each principal axis by
     # +-d mm for each d listed, beside the turns (a part on its edge slides along its long axis as
-    # easily as it turns about it). Empty = turns only.
+    # easily as it turns about it). Empty = turns only. [2, 4] on tuning seed 1000 (bracket_84, 84
+    # objects, rule written first): all 84 either way, but ours 0.59 -> 0.69 mm, 1.37 -> 1.57 deg
+    # and the oracle 0.38 -> 0.40 mm: two parts on edge pushed from 0.16 / 0.55 to 6.6 / 2.8 mm by a
+    # better-supported wrong shift (their depth is the specular, biased kind), none brought home.
     search_shift_mm: list[float] = Field(default_factory=list, max_length=10)
     # Refine every turn (not only the best supported before refinement) and keep the refined pose
     # best supported in the tau_end band, if it beats the start's own refinement by search_margin;
