@@ -588,7 +588,8 @@ fn refine_searched(
         return base;
     }
     let step = p.search_step_deg.to_radians();
-    let turns = |from: Pose| {
+    // Each round's candidates: the pose turned about, and shifted along, each principal axis.
+    let neighbours = |from: Pose| {
         mesh.axes.iter().flat_map(move |axis| {
             let turns = (1..=p.search_steps).flat_map(move |k| {
                 [-1.0, 1.0].map(|sign| turned(&from, &mesh.centroid, axis, sign * k as f64 * step))
@@ -620,7 +621,7 @@ fn refine_searched(
             } else {
                 best_support + p.search_margin + p.search_margin_fraction * best_support.abs()
             };
-            for h in turns(from) {
+            for h in neighbours(from) {
                 let r = refine_one(mesh, views, grads, &h, &short);
                 if r.success {
                     let s = end(&r);
@@ -649,7 +650,7 @@ fn refine_searched(
         return Refined { support, ..best };
     }
     let (mut best, mut best_support) = (None, support(mesh, views, grads, start, p.tau_start, p));
-    for h in turns(*start) {
+    for h in neighbours(*start) {
         let s = support(mesh, views, grads, &h, p.tau_start, p);
         if s > best_support {
             (best, best_support) = (Some(h), s);
