@@ -134,6 +134,11 @@ class DepthRefineConfig(Section):
     # ... and by this fraction of the best support so far (the score's error grows with its pixels).
     search_margin_fraction: float = Field(0.0, ge=0, le=10)
     search_iterations: int = Field(10, ge=0, le=200)
+    # The outline's weight in the search's score only (the refinement keeps edge_weight); None =
+    # edge_weight. On a part on its edge the shiny, biased depth can agree with a wrong pose over more
+    # pixels than with the true one, whose outline agrees better (session 32's diagnostic on tuning
+    # seed 1000: 3 of the 5 on-edge parts over 1 mm).
+    search_outline_weight: float | None = Field(None, ge=0, le=1000)
     # The silhouette term (session 10): every rendered contour pixel is also pulled onto the nearest
     # edge of the view's grey image along the contour's normal, weighted like `edge_weight` mm of
     # depth residual per px. Depth fixes the part along the rays, the outline across them, where the

@@ -168,6 +168,11 @@ pub struct DepthRefineParams {
     /// With `search_refine_each`: iterations each turn is refined for before the scores are
     /// compared; the winner then runs the full `iterations` from there. 0 = `iterations`.
     pub search_iterations: usize,
+    /// The outline's weight in the search's `support` score (the refinement keeps `edge_weight`);
+    /// None = `edge_weight`; no effect without the silhouette term (`edge_weight` 0). A shiny
+    /// part's biased depth can agree with a wrong pose over more pixels than with the true one,
+    /// whose outline agrees better.
+    pub search_outline_weight: Option<f64>,
 }
 
 impl Default for DepthRefineParams {
@@ -197,6 +202,7 @@ impl Default for DepthRefineParams {
             search_margin: 0.0,
             search_margin_fraction: 0.0,
             search_iterations: 0,
+            search_outline_weight: None,
         }
     }
 }
@@ -235,6 +241,10 @@ impl DepthRefineParams {
         }
         for (v, name) in [
             (self.edge_weight, "edge_weight"),
+            (
+                self.search_outline_weight.unwrap_or(0.0),
+                "search_outline_weight",
+            ),
             (self.edge_min_gradient, "edge_min_gradient"),
             (self.edge_sigma_px, "edge_sigma_px"),
             (self.search_margin, "search_margin"),
@@ -540,7 +550,8 @@ fn refine_one(
 
 /// How well the views support the model rendered at `pose` (the turn search's score): depth pixels
 /// within `tau` less pixels where the sensor sees past the part and, with the silhouette term,
-/// `edge_weight` x (visible contour pixels on an image edge less those on none). Pixels a nearer
+/// `search_outline_weight` (or `edge_weight`) x (visible contour pixels on an image edge less those
+/// on none). Pixels a nearer
 /// surface hides say nothing. (Depth alone cannot tell a barely-seen part's pose from a turn that
 /// covers its neighbours: the neighbours' depth agrees, their outline does not.)
 fn support(
@@ -556,7 +567,8 @@ fn support(
         accumulate(mesh, view, grad.as_ref(), pose, tau, p, &mut acc);
     }
     let outline = 2.0 * acc.edges as f64 - acc.contour as f64;
-    acc.pixels as f64 - acc.behind as f64 + p.edge_weight * outline
+    let w = p.search_outline_weight.unwrap_or(p.edge_weight);
+    acc.pixels as f64 - acc.behind as f64 + w * outline
 }
 
 /// `pose` turned by `angle` (rad) about the model's `axis` through its centroid.
@@ -1203,11 +1215,9 @@ mod tests {
         assert_near(r, &truth, 0.1, 0.2);
     }
 
-    #[test]
-    fn the_outline_tells_a_barely_seen_plate_from_a_turn_onto_the_floor() {
-        // A shiny plate on a floor: stereo finds one pixel in 30 of it and all of the floor. Turned
-        // 20 deg, the plate covers floor that agrees within the wide band, so depth alone prefers
-        // the turn; the outline (the plate's edges in the grey image) prefers the truth.
+    /// A shiny plate on a floor: stereo finds one pixel in 30 of it and all of the floor; the grey
+    /// image shows the plate. Returns the plate, its view, the truth and the truth turned 20 deg.
+    fn a_barely_seen_plate_on_a_floor() -> (Mesh, Camera, Vec<f32>, Vec<f32>, Pose, Pose) {
         let (plate, cam) = plate_under_a_camera();
         let floor = boxes(&[([-200.0, -200.0, -12.0], [200.0, 200.0, -2.0])]);
         let truth = Pose::new(axis_angle(&Vector3::z(), 0.3), Vector3::zeros());
@@ -1225,6 +1235,14 @@ mod tests {
             .map(|&d| if d > 0.0 { 200.0 } else { 50.0 })
             .collect();
         let turn = Pose::new(axis_angle(&Vector3::z(), 0.3 + 20f64.to_radians()), truth.t);
+        (plate, cam, depth, gray, truth, turn)
+    }
+
+    #[test]
+    fn the_outline_tells_a_barely_seen_plate_from_a_turn_onto_the_floor() {
+        // Turned 20 deg, the plate covers floor that agrees within the wide band, so depth alone
+        // prefers the turn; the outline (the plate's edges in the grey image) prefers the truth.
+        let (plate, cam, depth, gray, truth, turn) = a_barely_seen_plate_on_a_floor();
         let p = DepthRefineParams {
             edge_weight: 4.0,
             ..Default::default()
@@ -1234,6 +1252,43 @@ mod tests {
         let score = |pose: &Pose, g: &[Option<Gradient>]| support(&plate, &view, g, pose, 5.0, &p);
         assert!(score(&turn, &[None]) > score(&truth, &[None]) + 100.0);
         assert!(score(&truth, &grads) > score(&turn, &grads) + 100.0);
+    }
+
+    #[test]
+    fn the_searchs_outline_weight_sets_what_the_outline_counts_in_its_score_alone() {
+        let (plate, cam, depth, gray, truth, turn) = a_barely_seen_plate_on_a_floor();
+        let view = [grey_view(&cam, &depth, &gray)];
+        let base = DepthRefineParams {
+            edge_weight: 4.0,
+            ..Default::default()
+        };
+        let grads = [Some(Gradient::new(&gray, 640, 480, base.edge_sigma_px))];
+        let with = |w: Option<f64>| DepthRefineParams {
+            search_outline_weight: w,
+            ..base.clone()
+        };
+        let score = |pose: &Pose, w| support(&plate, &view, &grads, pose, 5.0, &with(w));
+        // None: the refinement's own edge_weight.
+        assert_eq!(score(&truth, None), score(&truth, Some(4.0)));
+        // 0: depth alone, which prefers the turn, though the refinement still pulls the outline.
+        assert!(score(&turn, Some(0.0)) > score(&truth, Some(0.0)) + 100.0);
+        // Heavier: the truth's lead grows with the weight.
+        let lead = |w| score(&truth, Some(w)) - score(&turn, Some(w));
+        assert!(
+            lead(16.0) > lead(4.0) + 100.0,
+            "{} {}",
+            lead(16.0),
+            lead(4.0)
+        );
+        // The refinement itself does not read the search's weight.
+        let start = Pose::new(truth.r, Vector3::new(1.2, -0.9, 0.0));
+        let a = &refine_depth(&plate, &view, &[start], &with(None)).unwrap()[0];
+        let b = &refine_depth(&plate, &view, &[start], &with(Some(16.0))).unwrap()[0];
+        assert_eq!((a.pose.r, a.pose.t), (b.pose.r, b.pose.t));
+        for bad in [-1.0, f64::NAN, f64::INFINITY] {
+            let e = refine_depth(&plate, &view, &[start], &with(Some(bad))).unwrap_err();
+            assert!(e.to_string().contains("search_outline_weight"), "{e}");
+        }
     }
 
     #[test]

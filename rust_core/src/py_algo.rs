@@ -1038,6 +1038,11 @@ fn refine_depth<'py>(
         search_margin: kw.f64("search_margin", b.search_margin)?,
         search_margin_fraction: kw.f64("search_margin_fraction", b.search_margin_fraction)?,
         search_iterations: kw.usize("search_iterations", b.search_iterations)?,
+        search_outline_weight: kw.value(
+            "search_outline_weight",
+            b.search_outline_weight,
+            "a number or None",
+        )?,
     };
     kw.finish()?;
     let dv: Vec<depth_refine::DepthView> = cams
