@@ -569,7 +569,7 @@ def test_every_depth_refine_setting_of_the_config_reaches_refine_depth():
     with pytest.raises(ValueError, match="search_shift_mm"):
         DepthRefineConfig(search_shift_mm=[2.0, -1.0])
     assert depth_refine_params(DepthRefineConfig())["search_shift_mm"] == []  # off by default
-    assert depth_refine_params(DepthRefineConfig())["search_outline_weight"] == 16.0  # edge_weight is 4
+    assert depth_refine_params(DepthRefineConfig())["search_outline_weight"] == 8.0  # edge_weight is 4
     assert depth_refine_params(DepthRefineConfig(search_outline_weight=None))["search_outline_weight"] is None
     with pytest.raises(ValueError, match="search_outline_weight"):
         DepthRefineConfig(search_outline_weight=-2.0)
