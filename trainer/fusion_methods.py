@@ -104,7 +104,8 @@ def depth_refine_params(cfg: DepthRefineConfig) -> dict:
             "search_shift_mm": list(cfg.search_shift_mm), "search_refine_each": cfg.search_refine_each,
             "search_below_pixels": cfg.search_below_pixels, "search_rounds": cfg.search_rounds,
             "search_margin": cfg.search_margin, "search_margin_fraction": cfg.search_margin_fraction,
-            "search_iterations": cfg.search_iterations, "search_outline_weight": cfg.search_outline_weight}
+            "search_iterations": cfg.search_iterations, "search_outline_weight": cfg.search_outline_weight,
+            "search_outline_focal_px": cfg.search_outline_focal_px}
 
 
 def refine_views(cameras: list[dict], depths: list[np.ndarray], grays: list[np.ndarray] | None) -> list[dict]:

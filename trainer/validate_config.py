@@ -136,15 +136,19 @@ class DepthRefineConfig(Section):
     search_iterations: int = Field(10, ge=0, le=200)
     # The outline's weight in the search's score only (the refinement keeps edge_weight); None =
     # edge_weight. On a part on its edge the shiny, biased depth can agree with a wrong pose over more
-    # pixels than with the true one, whose outline agrees better. 8 (session 33, bracket_84, the 12
-    # tuning scenes, rule written first: out/s33/RULE.txt, quoted in README): ours 0.590 / 1.37 deg ->
-    # 0.537 / 1.35 on seed 1000 and 0.321 / 0.94 -> 0.327 / 0.97 on seed 3000, the same 164 of 167
-    # correct, pooled 0.459 -> 0.435 mm; the oracle 0.380 -> 0.380 and 0.383 -> 0.299 mm. 16 did
-    # better there (pooled 0.393 mm) but moved the oracle's exact pose of an on-end part 0.26 -> 1.21
-    # mm on the small aliased scenes of tests/test_validate_depth.py (8: unchanged): the outline's
-    # share of the score grows as the image shrinks (contour pixels scale with the focal length,
-    # depth pixels with its square).
-    search_outline_weight: float | None = Field(8.0, ge=0, le=1000)
+    # pixels than with the true one, whose outline agrees better. Per contour pixel at
+    # search_outline_focal_px and scaled with each view's focal length (None: not scaled), since a
+    # contour pixel places the outline to ~1/fx, a depth pixel does not sharpen with it. Session 33
+    # (bracket_84, the 12 tuning scenes at fx 1083, rule written first: out/s33/RULE.txt, quoted in
+    # README): unscaled 16 gave ours 0.590 / 1.37 deg -> 0.456 / 1.31 on seed 1000 (on edge 1.30 ->
+    # 0.79 mm) and 0.321 / 0.94 -> 0.327 / 0.97 on seed 3000, the same 164 of 167, pooled 0.459 ->
+    # 0.393 mm, the oracle 0.380 -> 0.380 and 0.383 -> 0.305; 8 pooled 0.435 (oracle 0.380 / 0.299).
+    # But unscaled 16 moved the oracle's exact pose of a part 0.26 -> 1.21 mm on make test's 320x256
+    # synthetic scenes (fx 541.5; 8 there: unchanged), while at 640x512 (fx 1083) the same scenes
+    # take 16, 32 or 64 with the search everywhere within 0.02 mm: the outline's worth per pixel goes
+    # with the focal length. So 16 at 1083: the tuning figures of 16, and 8 on the small scenes.
+    search_outline_weight: float | None = Field(16.0, ge=0, le=1000)
+    search_outline_focal_px: float | None = Field(1083.0, gt=0, le=1e5)
     # The silhouette term (session 10): every rendered contour pixel is also pulled onto the nearest
     # edge of the view's grey image along the contour's normal, weighted like `edge_weight` mm of
     # depth residual per px. Depth fixes the part along the rays, the outline across them, where the

@@ -173,6 +173,10 @@ pub struct DepthRefineParams {
     /// part's biased depth can agree with a wrong pose over more pixels than with the true one,
     /// whose outline agrees better.
     pub search_outline_weight: Option<f64>,
+    /// With it, the search's outline weight is per contour pixel at this focal length (px) and
+    /// scales with each view's: the outline a contour pixel gives is sharper the longer the focal
+    /// length, the depth a pixel gives is not. None = the same weight at every focal length.
+    pub search_outline_focal_px: Option<f64>,
 }
 
 impl Default for DepthRefineParams {
@@ -203,6 +207,7 @@ impl Default for DepthRefineParams {
             search_margin_fraction: 0.0,
             search_iterations: 0,
             search_outline_weight: None,
+            search_outline_focal_px: None,
         }
     }
 }
@@ -253,6 +258,15 @@ impl DepthRefineParams {
             if !(v >= 0.0 && v.is_finite()) {
                 return Err(CoreError::input(name, "must be a finite number >= 0"));
             }
+        }
+        if self
+            .search_outline_focal_px
+            .is_some_and(|f| !(f > 0.0 && f.is_finite()))
+        {
+            return Err(CoreError::input(
+                "search_outline_focal_px",
+                "must be a finite number > 0",
+            ));
         }
         if self.tau_end > self.tau_start {
             return Err(CoreError::input("tau_end", "must be <= tau_start"));
@@ -562,13 +576,22 @@ fn support(
     tau: f64,
     p: &DepthRefineParams,
 ) -> f64 {
-    let mut acc = Normal::default();
-    for (view, grad) in views.iter().zip(grads) {
-        accumulate(mesh, view, grad.as_ref(), pose, tau, p, &mut acc);
-    }
-    let outline = 2.0 * acc.edges as f64 - acc.contour as f64;
     let w = p.search_outline_weight.unwrap_or(p.edge_weight);
-    acc.pixels as f64 - acc.behind as f64 + w * outline
+    views
+        .iter()
+        .zip(grads)
+        .map(|(view, grad)| {
+            let mut acc = Normal::default();
+            accumulate(mesh, view, grad.as_ref(), pose, tau, p, &mut acc);
+            let outline = 2.0 * acc.edges as f64 - acc.contour as f64;
+            // A contour pixel places the outline to ~1/fx of the distance, a depth pixel does not
+            // sharpen with the focal length.
+            let scale = p
+                .search_outline_focal_px
+                .map_or(1.0, |f| 0.5 * (view.cam.k[(0, 0)] + view.cam.k[(1, 1)]) / f);
+            acc.pixels as f64 - acc.behind as f64 + w * scale * outline
+        })
+        .sum()
 }
 
 /// `pose` turned by `angle` (rad) about the model's `axis` through its centroid.
@@ -1288,6 +1311,26 @@ mod tests {
         for bad in [-1.0, f64::NAN, f64::INFINITY] {
             let e = refine_depth(&plate, &view, &[start], &with(Some(bad))).unwrap_err();
             assert!(e.to_string().contains("search_outline_weight"), "{e}");
+        }
+        // Per contour pixel at a reference focal length: a view at twice the reference counts
+        // the outline twice, one at the reference as the plain weight.
+        let fx = cam.k[(0, 0)];
+        let at = |f: f64, w| {
+            let q = DepthRefineParams {
+                search_outline_focal_px: Some(f),
+                ..with(Some(w))
+            };
+            support(&plate, &view, &grads, &truth, 5.0, &q)
+        };
+        assert_eq!(at(fx, 4.0), score(&truth, Some(4.0)));
+        assert!((at(fx / 2.0, 4.0) - score(&truth, Some(8.0))).abs() < 1e-9);
+        for bad in [0.0, -500.0, f64::NAN] {
+            let q = DepthRefineParams {
+                search_outline_focal_px: Some(bad),
+                ..base.clone()
+            };
+            let e = refine_depth(&plate, &view, &[start], &q).unwrap_err();
+            assert!(e.to_string().contains("search_outline_focal_px"), "{e}");
         }
     }
 

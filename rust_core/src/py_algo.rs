@@ -1043,6 +1043,11 @@ fn refine_depth<'py>(
             b.search_outline_weight,
             "a number or None",
         )?,
+        search_outline_focal_px: kw.value(
+            "search_outline_focal_px",
+            b.search_outline_focal_px,
+            "a number or None",
+        )?,
     };
     kw.finish()?;
     let dv: Vec<depth_refine::DepthView> = cams
