@@ -146,7 +146,9 @@ class DepthRefineConfig(Section):
     # But unscaled 16 moved the oracle's exact pose of a part 0.26 -> 1.21 mm on make test's 320x256
     # synthetic scenes (fx 541.5; 8 there: unchanged), while at 640x512 (fx 1083) the same scenes
     # take 16, 32 or 64 with the search everywhere within 0.02 mm: the outline's worth per pixel goes
-    # with the focal length. So 16 at 1083: the tuning figures of 16, and 8 on the small scenes.
+    # with the focal length. So 16 at 1083: the tuning figures of 16, and 8 on the small scenes. On
+    # the test sets (with baselines) ours did not gain: benchmark 0.38 / 1.14 either way, seed 2000
+    # 0.58 / 1.95 -> 0.57 / 1.96 (README, session 33).
     search_outline_weight: float | None = Field(16.0, ge=0, le=1000)
     search_outline_focal_px: float | None = Field(1083.0, gt=0, le=1e5)
     # The silhouette term (session 10): every rendered contour pixel is also pulled onto the nearest
