@@ -565,9 +565,10 @@ fn refine_one(
 /// How well the views support the model rendered at `pose` (the turn search's score): depth pixels
 /// within `tau` less pixels where the sensor sees past the part and, with the silhouette term,
 /// `search_outline_weight` (or `edge_weight`) x (visible contour pixels on an image edge less those
-/// on none). Pixels a nearer
-/// surface hides say nothing. (Depth alone cannot tell a barely-seen part's pose from a turn that
-/// covers its neighbours: the neighbours' depth agrees, their outline does not.)
+/// on none), that weight scaled by each view's focal length over `search_outline_focal_px` where
+/// set. Pixels a nearer surface hides say nothing. (Depth alone cannot tell a barely-seen part's
+/// pose from a turn that covers its neighbours: the neighbours' depth agrees, their outline does
+/// not.)
 fn support(
     mesh: &Mesh,
     views: &[DepthView],
