@@ -182,7 +182,8 @@ def refine_depth(
     (off at search_steps=0 with no shifts): search_steps, search_step_deg=8, search_shift_mm=[] (the
     start also moved by +-d mm along each principal axis, each d > 0), search_refine_each, search_below_pixels,
     search_rounds=1, search_margin=0 and search_margin_fraction=0 (a turn must beat the best support
-    by margin + fraction x that support), search_iterations (rust_core DepthRefineParams). One dict
+    by margin + fraction x that support), search_iterations, search_finalists=1 (the turns best
+    supported after search_iterations that run the full schedule; >= 1) (rust_core DepthRefineParams). One dict
     per pose: {"R", "t", "success", "pixels", "rmse", "edges", "iterations", "support"}."""
 
 def confidence(

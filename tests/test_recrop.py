@@ -77,3 +77,24 @@ def test_suppress_duplicates_keeps_the_most_confident_of_each_place():
     a, b, c = _est([0, 0, 0], 0.2), _est([3, 0, 0], 0.9), _est([30, 0, 0], 0.1)
     assert suppress_duplicates([a, b, c], radius=9.5) == [b, c]
     assert suppress_duplicates([a, b, c], radius=0.0) == [b, a, c]
+
+
+def test_merging_after_the_refinement_keeps_the_best_supported_pose_with_the_groups_confidence():
+    from trainer.fusion_methods import merge_duplicates
+
+    # Two estimates the refinement brought onto one part: the more confident is the worse supported.
+    loud = replace(_est([0, 0, 0], 0.9), support=5000.0, views=[0, 1], detections=[4])
+    good = replace(_est([3.6, 0, 0], 0.4), support=12000.0, views=[2], detections=[7])
+    unscored = replace(_est([4.0, 1.0, 0], 0.95), support=None)  # its refinement failed
+    far = replace(_est([40, 0, 0], 0.1), support=100.0)
+    (merged, other) = merge_duplicates([loud, good, unscored, far], radius=9.5)
+    assert np.allclose(merged.t, good.t) and merged.support == 12000.0
+    assert merged.confidence == 0.95 and merged.views == [0, 1, 2] and merged.detections == [4, 7]
+    assert other is far
+    # Apart by more than the radius, or radius 0: all stay as they were.
+    assert merge_duplicates([loud, good], radius=3.0) == [loud, good]
+    assert merge_duplicates([loud, good, far], radius=0.0) == [loud, good, far]
+    # Without support (the search off) the more confident pose stays.
+    a, b = _est([0, 0, 0], 0.2), _est([3, 0, 0], 0.7)
+    (m,) = merge_duplicates([a, b], radius=9.5)
+    assert np.allclose(m.t, b.t) and m.confidence == 0.7

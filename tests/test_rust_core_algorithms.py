@@ -459,6 +459,8 @@ def test_refine_depth_leaves_a_pose_without_depth_and_names_bad_input():
         rust_core.refine_depth(empty, V, F, [(R0, t0)], search_outline_weight="heavy")
     with pytest.raises(ValueError, match="search_outline_focal_px"):
         rust_core.refine_depth(empty, V, F, [(R0, t0)], search_outline_focal_px=-1.0)
+    with pytest.raises(ValueError, match="search_finalists"):
+        rust_core.refine_depth(empty, V, F, [(R0, t0)], search_finalists=0)
     with pytest.raises(ValueError, match="tau_end"):
         rust_core.refine_depth(empty, V, F, [(R0, t0)], tau_start=2.0, tau_end=3.0)
     with pytest.raises(ValueError, match="unknown parameter"):
@@ -557,14 +559,17 @@ def test_every_depth_refine_setting_of_the_config_reaches_refine_depth():
                             search_refine_each=False, search_below_pixels=7, search_rounds=2,
                             search_margin=3.5, search_margin_fraction=0.25, search_iterations=6,
                             search_shift_mm=[2.0, 4.0], search_outline_weight=12.0,
-                            search_outline_focal_px=700.0)
+                            search_outline_focal_px=700.0, search_finalists=4)
     params = depth_refine_params(cfg)
-    assert len(params) == len(DepthRefineConfig.model_fields) - 1  # all but `enabled`
+    assert len(params) == len(DepthRefineConfig.model_fields) - 2  # all but what depth_refined reads
     assert params["keep_last_supported"] is True
     assert (params["search_steps"], params["search_step_deg"]) == (2, 10.0)
     assert params["search_refine_each"] is False
     assert params["search_shift_mm"] == [2.0, 4.0]
     assert (params["search_outline_weight"], params["search_outline_focal_px"]) == (12.0, 700.0)
+    assert params["search_finalists"] == 4
+    with pytest.raises(ValueError, match="search_finalists"):
+        DepthRefineConfig(search_finalists=0)
     assert [params[k] for k in ("search_below_pixels", "search_rounds", "search_margin",
                                 "search_margin_fraction", "search_iterations")] == [7, 2, 3.5, 0.25, 6]
     with pytest.raises(ValueError, match="search_steps x search_step_deg"):

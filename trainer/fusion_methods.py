@@ -4,7 +4,8 @@
 - single_view: the same call with one view at a time;
 - pose_fusion: single-view poses moved to the world frame, clustered, best score kept (CosyPose-like
   with known cameras);
-- depth_refined: the last step of each, every pose polished against the depth of the views it uses.
+- depth_refined: the last step of each, every pose polished against the depth of the views it uses,
+  and the estimates it brings onto one part merged.
 """
 
 from __future__ import annotations
@@ -28,6 +29,8 @@ class Estimate:
     views: list[int]  # the views whose detections produced it
     # Those detections: indices into the detection list of the call that produced it.
     detections: list[int] = field(default_factory=list)
+    # The depth refinement's support of the pose (rust_core.refine_depth, with its search on); None before it.
+    support: float | None = None
 
 
 def fusion_params(f: FusionConfig) -> dict:
@@ -93,7 +96,8 @@ def pose_fusion(per_view: dict[int, list[Estimate]], diameter: float, radius_fra
 
 
 def depth_refine_params(cfg: DepthRefineConfig) -> dict:
-    """rust_core.refine_depth's keyword arguments from `validate.depth_refine`."""
+    """rust_core.refine_depth's keyword arguments from `validate.depth_refine` (all but `enabled` and
+    `duplicate_radius_fraction`, which depth_refined reads itself)."""
     return {"iterations": cfg.iterations, "tau_start": cfg.tau_start_mm, "tau_end": cfg.tau_end_mm,
             "shrink": cfg.shrink, "kernel_scale": cfg.kernel_scale, "min_pixels": cfg.min_pixels,
             "edge_weight": cfg.edge_weight, "edge_reach_px": cfg.edge_reach_px,
@@ -105,7 +109,7 @@ def depth_refine_params(cfg: DepthRefineConfig) -> dict:
             "search_below_pixels": cfg.search_below_pixels, "search_rounds": cfg.search_rounds,
             "search_margin": cfg.search_margin, "search_margin_fraction": cfg.search_margin_fraction,
             "search_iterations": cfg.search_iterations, "search_outline_weight": cfg.search_outline_weight,
-            "search_outline_focal_px": cfg.search_outline_focal_px}
+            "search_outline_focal_px": cfg.search_outline_focal_px, "search_finalists": cfg.search_finalists}
 
 
 def refine_views(cameras: list[dict], depths: list[np.ndarray], grays: list[np.ndarray] | None) -> list[dict]:
@@ -116,14 +120,41 @@ def refine_views(cameras: list[dict], depths: list[np.ndarray], grays: list[np.n
 
 def depth_refined(estimates: list[Estimate], cameras: list[dict], depths: list[np.ndarray],
                   grays: list[np.ndarray] | None, mesh_vertices: np.ndarray, mesh_faces: np.ndarray,
-                  cfg: DepthRefineConfig) -> list[Estimate]:
+                  cfg: DepthRefineConfig, diameter: float = 0.0) -> list[Estimate]:
     """Each pose refined against the sensor depth of `cameras` and the edges of their grey images
     (rust_core.refine_depth; None: depth only); a pose the refinement cannot use (too few agreeing
-    pixels) stays. Confidences are the method's own."""
+    pixels) stays. Confidences are the method's own. Estimates the refinement brings within
+    `depth_refine.duplicate_radius_fraction` x `diameter` of one another are then merged
+    (merge_duplicates; diameter 0 = never)."""
     if not cfg.enabled or not estimates:
         return estimates
     views = refine_views(cameras, depths, grays)
     out = rust_core.refine_depth(views, mesh_vertices, mesh_faces, [(e.R, e.t) for e in estimates],
                                  **depth_refine_params(cfg))
-    return [replace(e, R=np.asarray(r["R"]), t=np.asarray(r["t"])) if r["success"] else e
-            for e, r in zip(estimates, out, strict=True)]
+    refined = [replace(e, R=np.asarray(r["R"]), t=np.asarray(r["t"]), support=r["support"]) if r["success"] else e
+               for e, r in zip(estimates, out, strict=True)]
+    return merge_duplicates(refined, cfg.duplicate_radius_fraction * diameter)
+
+
+def merge_duplicates(estimates: list[Estimate], radius: float) -> list[Estimate]:
+    """Estimates whose positions lie within `radius` of one another are one part: the pose best
+    supported by the refinement stays (unsupported last, then the more confident), with the highest
+    confidence among them and all their views. In the input order of the poses kept; radius 0 = all."""
+    if radius <= 0 or len(estimates) < 2:
+        return estimates
+    rank = sorted(range(len(estimates)), key=lambda i: (estimates[i].support is None,
+                                                         -(estimates[i].support or 0.0), -estimates[i].confidence))
+    owner: dict[int, int] = {}  # estimate -> the kept estimate it merges into
+    for i in rank:
+        near = [k for k in set(owner.values()) if np.linalg.norm(estimates[i].t - estimates[k].t) < radius]
+        owner[i] = min(near, key=lambda k: rank.index(k)) if near else i
+    out = []
+    for k in sorted(set(owner.values())):
+        group = [estimates[i] for i, o in owner.items() if o == k]
+        if len(group) == 1:
+            out.append(estimates[k])
+            continue
+        out.append(replace(estimates[k], confidence=max(e.confidence for e in group),
+                           views=sorted({v for e in group for v in e.views}),
+                           detections=sorted({d for e in group for d in e.detections})))
+    return out

@@ -283,7 +283,7 @@ def _refined(est: list[Estimate], scene, views, obj: ObjectModel, vc) -> list[Es
     views = list(views)
     grays = [scene.gray(v) for v in views] if dr.enabled and dr.edge_weight > 0 and est else None
     return depth_refined(est, [scene.cameras()[v] for v in views], [scene.depth_mm(v) for v in views], grays,
-                         obj.mesh.vertices, obj.mesh.faces, vc.depth_refine)
+                         obj.mesh.vertices, obj.mesh.faces, vc.depth_refine, obj.diameter)
 
 
 def _recropped(predictor, scene, n: int, cams: list[dict], sub: list[dict], est: list[Estimate], obj: ObjectModel,

@@ -151,6 +151,23 @@ class DepthRefineConfig(Section):
     # 0.58 / 1.95 -> 0.57 / 1.96 (README, session 33).
     search_outline_weight: float | None = Field(16.0, ge=0, le=1000)
     search_outline_focal_px: float | None = Field(1083.0, gt=0, le=1e5)
+    # The search's finalists: this many turns best supported after the search_iterations each run
+    # the full schedule, and the best supported at the end wins the round (1 = the short schedule's
+    # leader alone). A turn a few degrees off can lead after 10 iterations and crawl off as the band
+    # narrows while the one behind it comes home. Session 34 (bracket_84, the 12 tuning scenes, rule
+    # written first: out/s34/RULE.txt, quoted in README), ours pooled 0.393 mm / 1.14 deg, 164 of
+    # 167: 3 finalists 0.413 (the regression a duplicate, below); 4-degree steps (6 x 4) with 3
+    # finalists and the merge below 0.382 / 1.10, none lost or worse, at 1.6x ours' time: short of
+    # the rule's 0.02 mm, so not taken (20 short iterations: 0.401; 4-degree steps alone: 0.403).
+    search_finalists: int = Field(1, ge=1, le=50)
+    # After the refinement, estimates closer than this (of the diameter) are one part: the best
+    # supported pose stays, with the group's highest confidence (fusion_methods.merge_duplicates);
+    # 0 = off. Two hypotheses of one part, apart before the refinement, can end on it together: the
+    # evaluation then matches the more confident and counts the other as a false positive, however
+    # much closer it is (session 34: one such, 11.8 mm off, brought to 4.3 mm by a wider search,
+    # took the match from one 0.9 mm off). Every method's last step, so the baselines alike. On
+    # by default as a fix: on the tuning scenes it changes no pose and merges one pair.
+    duplicate_radius_fraction: float = Field(0.1, ge=0, le=1)
     # The silhouette term (session 10): every rendered contour pixel is also pulled onto the nearest
     # edge of the view's grey image along the contour's normal, weighted like `edge_weight` mm of
     # depth residual per px. Depth fixes the part along the rays, the outline across them, where the

@@ -177,6 +177,12 @@ pub struct DepthRefineParams {
     /// scales with each view's: the outline a contour pixel gives is sharper the longer the focal
     /// length, the depth a pixel gives is not. None = the same weight at every focal length.
     pub search_outline_focal_px: Option<f64>,
+    /// With `search_refine_each` and a shortened schedule: this many turns best supported after it
+    /// each run the full one, and the best supported of them at the end wins the round (1 = the best
+    /// after the short schedule alone). What a turn scores after a few iterations need not be what
+    /// it scores once refined to the end: a turn a few degrees off can lead after 10 iterations and
+    /// crawl off as the band narrows, while the one behind it comes home.
+    pub search_finalists: usize,
 }
 
 impl Default for DepthRefineParams {
@@ -208,6 +214,7 @@ impl Default for DepthRefineParams {
             search_iterations: 0,
             search_outline_weight: None,
             search_outline_focal_px: None,
+            search_finalists: 1,
         }
     }
 }
@@ -268,6 +275,9 @@ impl DepthRefineParams {
                 "must be a finite number > 0",
             ));
         }
+        if self.search_finalists == 0 {
+            return Err(CoreError::input("search_finalists", "must be >= 1"));
+        }
         if self.tau_end > self.tau_start {
             return Err(CoreError::input("tau_end", "must be <= tau_start"));
         }
@@ -292,7 +302,8 @@ pub struct Refined {
     /// Contour pixels of the silhouette term with non-zero weight in the last iteration.
     pub edges: usize,
     pub iterations: usize,
-    /// With the turn search: the kept pose's `support` within `tau_end` (None when not searched).
+    /// With the turn search on (turns or shifts): the kept pose's `support` within `tau_end`, also
+    /// where the pixel gate skipped the search; None when the search is off or the pose failed.
     pub support: Option<f64>,
 }
 
@@ -606,6 +617,27 @@ fn shifted(pose: &Pose, axis: &Vector3<f64>, d: f64) -> Pose {
     Pose::new(pose.r, pose.t + pose.r * (axis * d))
 }
 
+/// A search round's winner among the turns that beat its bar after the short schedule (`leaders`:
+/// support and refined pose, in candidate order): the `k` best supported each `finish` (support
+/// and pose after the full schedule), and the best supported after it wins; among equals the
+/// earlier. None when there are no leaders.
+fn best_finalist(
+    mut leaders: Vec<(f64, Refined)>,
+    k: usize,
+    finish: impl Fn(Refined, f64) -> (Refined, f64),
+) -> Option<(Refined, f64)> {
+    // Stable: among equal supports the earlier candidate stays ahead.
+    leaders.sort_by(|a, b| b.0.total_cmp(&a.0));
+    let mut top: Option<(Refined, f64)> = None;
+    for (s, w) in leaders.into_iter().take(k.max(1)) {
+        let f = finish(w, s);
+        if top.as_ref().is_none_or(|t| f.1 > t.1) {
+            top = Some(f);
+        }
+    }
+    top
+}
+
 /// `refine_one` from the start and, with the turn search on, from its best-supported turn (or
 /// shift).
 // (a thin part's keypoints lie near its long axis, so a fused pose can be turned tens of degrees
@@ -618,10 +650,18 @@ fn refine_searched(
     p: &DepthRefineParams,
 ) -> Refined {
     let base = refine_one(mesh, views, grads, start, p);
+    if p.search_steps == 0 && p.search_shift_mm.is_empty() {
+        return base;
+    }
     let well_seen =
         p.search_below_pixels > 0 && base.success && base.pixels >= p.search_below_pixels;
-    if (p.search_steps == 0 && p.search_shift_mm.is_empty()) || well_seen {
-        return base;
+    if well_seen {
+        // Not searched, but scored like the searched ones, so that poses can be compared.
+        let s = support(mesh, views, grads, &base.pose, p.tau_end, p);
+        return Refined {
+            support: Some(s),
+            ..base
+        };
     }
     let step = p.search_step_deg.to_radians();
     // Each round's candidates: the pose turned about, and shifted along, each principal axis.
@@ -651,29 +691,32 @@ fn refine_searched(
         let mut best = base;
         let mut from = *start;
         for _ in 0..p.search_rounds.max(1) {
-            let mut winner = None;
-            let mut bar = if best_support == f64::MIN {
+            let bar = if best_support == f64::MIN {
                 f64::MIN // the start's own refinement failed: any supported turn wins
             } else {
                 best_support + p.search_margin + p.search_margin_fraction * best_support.abs()
             };
-            for h in neighbours(from) {
-                let r = refine_one(mesh, views, grads, &h, &short);
-                if r.success {
-                    let s = end(&r);
-                    if s > bar {
-                        (winner, bar) = (Some(r), s);
-                    }
-                }
+            let leaders: Vec<(f64, Refined)> = neighbours(from)
+                .filter_map(|h| {
+                    let r = refine_one(mesh, views, grads, &h, &short);
+                    r.success.then(|| (end(&r), r)).filter(|(s, _)| *s > bar)
+                })
+                .collect();
+            if leaders.is_empty() {
+                break;
             }
-            let Some(w) = winner else { break };
-            // The winner of a shortened schedule runs the full one; otherwise its score stands.
-            let (done, done_support) = if short.iterations < p.iterations {
-                let d = refine_one(mesh, views, grads, &w.pose, p);
-                let s = if d.success { end(&d) } else { f64::MIN };
-                (d, s)
+            // The leaders of a shortened schedule run the full one; otherwise the leader's score stands.
+            let picked = if short.iterations < p.iterations {
+                best_finalist(leaders, p.search_finalists, |w, _| {
+                    let d = refine_one(mesh, views, grads, &w.pose, p);
+                    let s = if d.success { end(&d) } else { f64::MIN };
+                    (d, s)
+                })
             } else {
-                (w, bar)
+                best_finalist(leaders, 1, |w, s| (w, s))
+            };
+            let Some((done, done_support)) = picked else {
+                break;
             };
             if done_support <= best_support {
                 break;
@@ -1074,6 +1117,85 @@ mod tests {
     }
 
     #[test]
+    fn more_finalists_never_end_a_round_less_supported_and_the_best_finished_one_wins() {
+        // One round, a 1-iteration short schedule (a poor forecast of where a turn ends): the
+        // leader alone (1 finalist) against the 6 best after it each refined to the end. The
+        // finalists include the leader, so they never end less supported; on some starts they end
+        // better supported than it.
+        let mesh = l_part();
+        let truth = synth::pose(0.7, Vector3::zeros());
+        let cams = synth::cameras(2, Vector3::zeros());
+        let depths: Vec<Vec<f32>> = cams.iter().map(|c| depth_of(&mesh, c, &[truth])).collect();
+        let v = views(&cams, &depths);
+        let starts: Vec<Pose> = (0..3)
+            .flat_map(|a| [-70.0, -50.0, -35.0, 35.0, 50.0, 70.0].map(|d: f64| (a, d)))
+            .map(|(a, deg)| {
+                turned(
+                    &off(&truth),
+                    &mesh.centroid,
+                    &mesh.axes[a],
+                    deg.to_radians(),
+                )
+            })
+            .collect();
+        let one = DepthRefineParams {
+            min_pixels: 3000,
+            search_steps: 4,
+            search_step_deg: 6.0,
+            search_refine_each: true,
+            search_iterations: 1,
+            ..to_convergence()
+        };
+        let six = DepthRefineParams {
+            search_finalists: 6,
+            ..one.clone()
+        };
+        let (r1, r6) = (
+            refine_depth(&mesh, &v, &starts, &one).unwrap(),
+            refine_depth(&mesh, &v, &starts, &six).unwrap(),
+        );
+        for (a, b) in r1.iter().zip(&r6) {
+            let (sa, sb) = (a.support.unwrap_or(f64::MIN), b.support.unwrap_or(f64::MIN));
+            assert!(sb >= sa, "{a:?} {b:?}");
+        }
+        // The rule itself: the short schedule's leader (support 9) falls to 4 when refined to the
+        // end, the runner-up (8) rises to 7: one finalist keeps the leader, two the runner-up; the
+        // third (5) is not refined on with two.
+        let leader = |mm: f64| Refined {
+            pose: Pose::new(Matrix3::identity(), Vector3::new(mm, 0.0, 0.0)),
+            success: true,
+            pixels: 0,
+            rmse: 0.0,
+            edges: 0,
+            iterations: 0,
+            support: None,
+        };
+        let leaders = || vec![(5.0, leader(3.0)), (9.0, leader(1.0)), (8.0, leader(2.0))];
+        let finish = |w: Refined, _| {
+            let s = [0.0, 4.0, 7.0, 6.0][w.pose.t.x as usize];
+            (w, s)
+        };
+        let x = |k| best_finalist(leaders(), k, finish).map(|(w, s)| (w.pose.t.x, s));
+        assert_eq!(x(1), Some((1.0, 4.0)));
+        assert_eq!(x(2), Some((2.0, 7.0)));
+        assert_eq!(x(3), Some((2.0, 7.0)));
+        assert_eq!(best_finalist(Vec::new(), 3, finish).map(|(_, s)| s), None);
+        // 1 finalist is the default; 0 names the field.
+        assert_eq!(DepthRefineParams::default().search_finalists, 1);
+        let e = refine_depth(
+            &mesh,
+            &v,
+            &starts[..1],
+            &DepthRefineParams {
+                search_finalists: 0,
+                ..one
+            },
+        )
+        .unwrap_err();
+        assert!(e.to_string().contains("search_finalists"), "{e}");
+    }
+
+    #[test]
     fn refining_every_turn_brings_home_a_start_its_own_refinement_cannot_hold() {
         // 40 deg about the long axis with a high pixel floor: the refinement gives the start back;
         // every turn of it is refined for 10 iterations, the best supported runs on and wins.
@@ -1104,8 +1226,10 @@ mod tests {
         let r3 = &refine_depth(&mesh, &v, &[start], &three).unwrap()[0];
         assert!(r3.support >= r[0].support, "{r3:?}");
         // A margin no turn can beat leaves the start's own refinement; so does the pixel gate
-        // (a start whose refinement keeps that many pixels is not searched).
+        // (a start whose refinement keeps that many pixels is not searched), which still scores
+        // the pose like the search does, so that poses can be compared.
         let own = &refine_depth(&mesh, &v, &[near], &plain).unwrap()[0];
+        let mut supports = Vec::new();
         for q in [
             DepthRefineParams {
                 search_margin: 1e9,
@@ -1122,12 +1246,14 @@ mod tests {
         ] {
             let kept = &refine_depth(&mesh, &v, &[near], &q).unwrap()[0];
             assert_eq!(kept.pose, own.pose);
-            assert_eq!(
-                kept.support.is_none(),
-                q.search_below_pixels > 0,
-                "{kept:?}"
-            );
+            supports.push(kept.support);
         }
+        assert!(
+            supports[0].is_some() && supports.iter().all(|s| *s == supports[0]),
+            "{supports:?}"
+        );
+        // The search off: no support.
+        assert!(own.support.is_none(), "{own:?}");
         // A margin in proportion to the support never blocks a start whose own refinement failed.
         let proportional = DepthRefineParams {
             search_margin_fraction: 1e6,

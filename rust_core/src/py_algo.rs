@@ -1048,6 +1048,7 @@ fn refine_depth<'py>(
             b.search_outline_focal_px,
             "a number or None",
         )?,
+        search_finalists: kw.usize("search_finalists", b.search_finalists)?,
     };
     kw.finish()?;
     let dv: Vec<depth_refine::DepthView> = cams
