@@ -1120,8 +1120,8 @@ mod tests {
     fn more_finalists_never_end_a_round_less_supported_and_the_best_finished_one_wins() {
         // One round, a 1-iteration short schedule (a poor forecast of where a turn ends): the
         // leader alone (1 finalist) against the 6 best after it each refined to the end. The
-        // finalists include the leader, so they never end less supported; on some starts they end
-        // better supported than it.
+        // finalists include the leader, so they never end less supported (on this exact depth
+        // every start ends as well supported either way: the rule itself is checked below).
         let mesh = l_part();
         let truth = synth::pose(0.7, Vector3::zeros());
         let cams = synth::cameras(2, Vector3::zeros());
