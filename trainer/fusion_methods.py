@@ -144,13 +144,13 @@ def merge_duplicates(estimates: list[Estimate], radius: float) -> list[Estimate]
         return estimates
     rank = sorted(range(len(estimates)), key=lambda i: (estimates[i].support is None,
                                                          -(estimates[i].support or 0.0), -estimates[i].confidence))
-    owner: dict[int, int] = {}  # estimate -> the kept estimate it merges into
+    groups: dict[int, list[int]] = {}  # kept estimate (best ranked first) -> the estimates it stands for
     for i in rank:
-        near = [k for k in set(owner.values()) if np.linalg.norm(estimates[i].t - estimates[k].t) < radius]
-        owner[i] = min(near, key=lambda k: rank.index(k)) if near else i
+        k = next((k for k in groups if np.linalg.norm(estimates[i].t - estimates[k].t) < radius), i)
+        groups.setdefault(k, []).append(i)
     out = []
-    for k in sorted(set(owner.values())):
-        group = [estimates[i] for i, o in owner.items() if o == k]
+    for k in sorted(groups):
+        group = [estimates[i] for i in groups[k]]
         if len(group) == 1:
             out.append(estimates[k])
             continue
