@@ -461,6 +461,9 @@ def test_refine_depth_leaves_a_pose_without_depth_and_names_bad_input():
         rust_core.refine_depth(empty, V, F, [(R0, t0)], search_outline_focal_px=-1.0)
     with pytest.raises(ValueError, match="search_finalists"):
         rust_core.refine_depth(empty, V, F, [(R0, t0)], search_finalists=0)
+    for key, bad in (("search_crease_weight", -1.0), ("search_crease_deg", 0.0), ("crease_weight", float("nan"))):
+        with pytest.raises(ValueError, match=key):
+            rust_core.refine_depth(empty, V, F, [(R0, t0)], **{key: bad})
     with pytest.raises(ValueError, match="tau_end"):
         rust_core.refine_depth(empty, V, F, [(R0, t0)], tau_start=2.0, tau_end=3.0)
     with pytest.raises(ValueError, match="unknown parameter"):
@@ -559,7 +562,8 @@ def test_every_depth_refine_setting_of_the_config_reaches_refine_depth():
                             search_refine_each=False, search_below_pixels=7, search_rounds=2,
                             search_margin=3.5, search_margin_fraction=0.25, search_iterations=6,
                             search_shift_mm=[2.0, 4.0], search_outline_weight=12.0,
-                            search_outline_focal_px=700.0, search_finalists=4)
+                            search_outline_focal_px=700.0, search_finalists=4, search_crease_weight=0.5,
+                            search_crease_deg=40.0, crease_weight=2.0)
     params = depth_refine_params(cfg)
     assert len(params) == len(DepthRefineConfig.model_fields) - 2  # all but what depth_refined reads
     assert params["keep_last_supported"] is True
@@ -570,6 +574,10 @@ def test_every_depth_refine_setting_of_the_config_reaches_refine_depth():
     assert params["search_finalists"] == 4
     with pytest.raises(ValueError, match="search_finalists"):
         DepthRefineConfig(search_finalists=0)
+    assert [params[k] for k in ("search_crease_weight", "search_crease_deg", "crease_weight")] == [0.5, 40.0, 2.0]
+    for bad in ({"search_crease_weight": -1.0}, {"search_crease_deg": 180.0}, {"crease_weight": -0.5}):
+        with pytest.raises(ValueError, match=next(iter(bad))):
+            DepthRefineConfig(**bad)
     assert [params[k] for k in ("search_below_pixels", "search_rounds", "search_margin",
                                 "search_margin_fraction", "search_iterations")] == [7, 2, 3.5, 0.25, 6]
     with pytest.raises(ValueError, match="search_steps x search_step_deg"):

@@ -109,7 +109,9 @@ def depth_refine_params(cfg: DepthRefineConfig) -> dict:
             "search_below_pixels": cfg.search_below_pixels, "search_rounds": cfg.search_rounds,
             "search_margin": cfg.search_margin, "search_margin_fraction": cfg.search_margin_fraction,
             "search_iterations": cfg.search_iterations, "search_outline_weight": cfg.search_outline_weight,
-            "search_outline_focal_px": cfg.search_outline_focal_px, "search_finalists": cfg.search_finalists}
+            "search_outline_focal_px": cfg.search_outline_focal_px, "search_finalists": cfg.search_finalists,
+            "search_crease_weight": cfg.search_crease_weight, "search_crease_deg": cfg.search_crease_deg,
+            "crease_weight": cfg.crease_weight}
 
 
 def refine_views(cameras: list[dict], depths: list[np.ndarray], grays: list[np.ndarray] | None) -> list[dict]:

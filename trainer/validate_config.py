@@ -160,6 +160,16 @@ class DepthRefineConfig(Section):
     # finalists and the merge below 0.382 / 1.10, none lost or worse, at 1.6x ours' time: short of
     # the rule's 0.02 mm, so not taken (20 short iterations: 0.401; 4-degree steps alone: 0.403).
     search_finalists: int = Field(1, ge=1, le=50)
+    # The search's score also weighs the rendered creases (neighbouring pixels on faces turned apart
+    # by more than search_crease_deg) at this fraction of the outline's weight, +1 on an image edge
+    # and -1 on none like a contour pixel. A part on its edge reflects the bin on its flank: its
+    # contact with the floor shows no edge, its bright top strip's creases do, and the outline alone
+    # prefers a pose turned onto the strip (session 34's diagnosis). 0 = off.
+    search_crease_weight: float = Field(0.0, ge=0, le=100)
+    search_crease_deg: float = Field(30.0, gt=0, lt=180)
+    # The refinement pulls the rendered creases onto the nearest image edge too, like the outline,
+    # at this fraction of edge_weight. 0 = the outline alone.
+    crease_weight: float = Field(0.0, ge=0, le=100)
     # After the refinement, estimates closer than this (of the diameter) are one part: the best
     # supported pose stays, with the group's highest confidence (fusion_methods.merge_duplicates);
     # 0 = off. Two hypotheses of one part, apart before the refinement, can end on it together: the

@@ -183,6 +183,16 @@ pub struct DepthRefineParams {
     /// it scores once refined to the end: a turn a few degrees off can lead after 10 iterations and
     /// crawl off as the band narrows, while the one behind it comes home.
     pub search_finalists: usize,
+    /// The search's score also weighs the part's rendered creases (neighbouring pixels whose faces
+    /// turn by more than `search_crease_deg`) by this fraction of the outline's weight: a crease
+    /// pixel on an image edge counts +1, one on none -1, like a contour pixel. A part on its edge
+    /// reflects the bin on its flank: its contact with the floor shows no edge, its bright top
+    /// strip's creases do, and the outline alone prefers a pose turned onto the strip. 0 = off.
+    pub search_crease_weight: f64,
+    pub search_crease_deg: f64,
+    /// The refinement pulls the rendered creases (as above, `search_crease_deg`) onto the nearest
+    /// image edge too, at this fraction of `edge_weight`. 0 = the outline alone.
+    pub crease_weight: f64,
 }
 
 impl Default for DepthRefineParams {
@@ -215,6 +225,9 @@ impl Default for DepthRefineParams {
             search_outline_weight: None,
             search_outline_focal_px: None,
             search_finalists: 1,
+            search_crease_weight: 0.0,
+            search_crease_deg: 30.0,
+            crease_weight: 0.0,
         }
     }
 }
@@ -261,6 +274,8 @@ impl DepthRefineParams {
             (self.edge_sigma_px, "edge_sigma_px"),
             (self.search_margin, "search_margin"),
             (self.search_margin_fraction, "search_margin_fraction"),
+            (self.search_crease_weight, "search_crease_weight"),
+            (self.crease_weight, "crease_weight"),
         ] {
             if !(v >= 0.0 && v.is_finite()) {
                 return Err(CoreError::input(name, "must be a finite number >= 0"));
@@ -273,6 +288,12 @@ impl DepthRefineParams {
             return Err(CoreError::input(
                 "search_outline_focal_px",
                 "must be a finite number > 0",
+            ));
+        }
+        if !(self.search_crease_deg > 0.0 && self.search_crease_deg < 180.0) {
+            return Err(CoreError::input(
+                "search_crease_deg",
+                "must be in (0, 180) degrees",
             ));
         }
         if self.search_finalists == 0 {
@@ -326,6 +347,11 @@ struct Normal {
     behind: usize,
     /// Contour pixels of the silhouette term no nearer surface hides (`edges` of them found an edge).
     contour: usize,
+    /// Count the rendered creases too (the search's score only; the refinement does not pull them).
+    want_creases: bool,
+    /// Crease pixel pairs no nearer surface hides, and those of them on an image edge.
+    creases: usize,
+    crease_edges: usize,
 }
 
 impl Normal {
@@ -425,8 +451,6 @@ fn accumulate(
             && (y as usize) < bh
             && r.index[y as usize * bw + x as usize] >= 0
     };
-    let (fx, fy) = (view.cam.k[(0, 0)], view.cam.k[(1, 1)]);
-    let r_c2w = c2w.r;
     // Coarse to fine with the depth band: wide while the pose may still be a few px off.
     let edge_c = p.edge_kernel_px * tau / p.tau_end;
     let reach = p.edge_reach_px.max(edge_c);
@@ -489,24 +513,85 @@ fn accumulate(
             let Some(w) = tukey(res / edge_c) else {
                 continue;
             };
-            let xc = view.cam.backproject_cam(gx as f64, gy as f64, z);
-            // d(n . pixel)/d(camera point), then to the world frame.
-            let ac = Vector3::new(
-                nx * fx / xc.z,
-                ny * fy / xc.z,
-                -(nx * fx * xc.x + ny * fy * xc.y) / (xc.z * xc.z),
-            );
-            let aw = r_c2w * ac;
-            let m = c2w.apply(&xc);
-            let jr = (m - pose.t).cross(&aw);
-            acc.add(
-                Vector6::new(jr.x, jr.y, jr.z, aw.x, aw.y, aw.z),
-                res,
-                w * p.edge_weight,
-            );
+            let jac = outline_jacobian(view.cam, pose, (gx as f64, gy as f64), z, (nx, ny));
+            acc.add(jac, res, w * p.edge_weight);
             acc.edges += 1;
         }
     }
+    if !acc.want_creases && p.crease_weight == 0.0 {
+        return;
+    }
+    // Creases: a pixel and its right or lower neighbour on faces turned apart by more than the
+    // crease angle; the image edge is searched for from between them along the step.
+    let cos_crease = p.search_crease_deg.to_radians().cos();
+    for yy in 0..bh {
+        for xx in 0..bw {
+            let f = r.index[yy * bw + xx];
+            if f < 0 {
+                continue;
+            }
+            let (gx, gy) = (xx + x0, yy + y0);
+            let z = r.depth[yy * bw + xx] as f64;
+            let d = view.depth[gy * view.width + gx] as f64;
+            if d > 0.0 && d < z - p.edge_occlusion_mm {
+                continue; // hidden by a nearer part
+            }
+            for (dx, dy) in [(1usize, 0usize), (0, 1)] {
+                let (nx, ny) = (xx + dx, yy + dy);
+                if nx >= bw || ny >= bh {
+                    continue;
+                }
+                let g = r.index[ny * bw + nx];
+                if g < 0 || g == f {
+                    continue;
+                }
+                let (n1, n2) = (&mesh.normals[f as usize], &mesh.normals[g as usize]);
+                if n1.dot(n2) > cos_crease {
+                    continue;
+                }
+                acc.creases += 1;
+                let q = (gx as f64 + 0.5 * dx as f64, gy as f64 + 0.5 * dy as f64);
+                let Some(res) =
+                    grad.nearest_edge(q, (dx as f64, dy as f64), reach, p.edge_min_gradient)
+                else {
+                    continue;
+                };
+                let Some(w) = tukey(res / edge_c) else {
+                    continue;
+                };
+                acc.crease_edges += 1;
+                if p.crease_weight > 0.0 {
+                    let n = (dx as f64, dy as f64);
+                    let jac = outline_jacobian(view.cam, pose, (gx as f64, gy as f64), z, n);
+                    acc.add(jac, res, w * p.edge_weight * p.crease_weight);
+                }
+            }
+        }
+    }
+}
+
+/// The Jacobian (rotation, translation; world frame) of an image line's offset along the unit
+/// normal `n` at pixel `px`, where the part's surface lies at camera depth `z`.
+fn outline_jacobian(
+    cam: &Camera,
+    pose: &Pose,
+    px: (f64, f64),
+    z: f64,
+    n: (f64, f64),
+) -> Vector6<f64> {
+    let (fx, fy) = (cam.k[(0, 0)], cam.k[(1, 1)]);
+    let c2w = cam.c2w();
+    let xc = cam.backproject_cam(px.0, px.1, z);
+    // d(n . pixel)/d(camera point), then to the world frame.
+    let ac = Vector3::new(
+        n.0 * fx / xc.z,
+        n.1 * fy / xc.z,
+        -(n.0 * fx * xc.x + n.1 * fy * xc.y) / (xc.z * xc.z),
+    );
+    let aw = c2w.r * ac;
+    let m = c2w.apply(&xc);
+    let jr = (m - pose.t).cross(&aw);
+    Vector6::new(jr.x, jr.y, jr.z, aw.x, aw.y, aw.z)
 }
 
 fn refine_one(
@@ -593,9 +678,13 @@ fn support(
         .iter()
         .zip(grads)
         .map(|(view, grad)| {
-            let mut acc = Normal::default();
+            let mut acc = Normal {
+                want_creases: p.search_crease_weight > 0.0,
+                ..Normal::default()
+            };
             accumulate(mesh, view, grad.as_ref(), pose, tau, p, &mut acc);
-            let outline = 2.0 * acc.edges as f64 - acc.contour as f64;
+            let outline = 2.0 * acc.edges as f64 - acc.contour as f64
+                + p.search_crease_weight * (2.0 * acc.crease_edges as f64 - acc.creases as f64);
             // A contour pixel places the outline to ~1/fx of the distance, a depth pixel does not
             // sharpen with the focal length.
             let scale = p
@@ -1402,6 +1491,127 @@ mod tests {
         let score = |pose: &Pose, g: &[Option<Gradient>]| support(&plate, &view, g, pose, 5.0, &p);
         assert!(score(&turn, &[None]) > score(&truth, &[None]) + 100.0);
         assert!(score(&truth, &grads) > score(&turn, &grads) + 100.0);
+    }
+
+    /// A 40 x 40 x 20 mm block 600 mm from a camera tilted 40 deg about x, so that its top and
+    /// one side show, and a grey image shaded per face (`top`, `side`; the floor 50).
+    fn an_oblique_block(top: f32, side: f32) -> (Mesh, Camera, Vec<f32>, Vec<f32>) {
+        let k = Matrix3::new(600.0, 0.0, 320.0, 0.0, 600.0, 240.0, 0.0, 0.0, 1.0);
+        let down = Matrix3::from_columns(&[Vector3::x(), -Vector3::y(), -Vector3::z()]);
+        let r_c2w = axis_angle(&Vector3::x(), 40f64.to_radians()) * down;
+        let c2w = Pose::new(r_c2w, r_c2w * Vector3::new(0.0, 0.0, -600.0));
+        let cam = Camera::new(k, c2w.inverse(), Some((640, 480))).unwrap();
+        let block = boxes(&[([-20.0, -20.0, -10.0], [20.0, 20.0, 10.0])]);
+        let pose = Pose::new(Matrix3::identity(), Vector3::zeros());
+        let v = placed(&block, &cam.w2c.compose(&pose));
+        let inst = Instance {
+            vertices: &v,
+            faces: &block.faces,
+        };
+        let r = raster::rasterize_faces(&cam.k, &inst, 640, 480);
+        let depth = r
+            .depth
+            .iter()
+            .map(|&d| if d > 0.0 { d } else { 0.0 })
+            .collect();
+        let gray = r
+            .index
+            .iter()
+            .map(|&f| match f {
+                f if f < 0 => 50.0,
+                // (the helper's boxes wind inwards: the top's normal points down)
+                f if block.normals[f as usize].z.abs() > 0.5 => top,
+                _ => side,
+            })
+            .collect();
+        (block, cam, depth, gray)
+    }
+
+    #[test]
+    fn creases_count_in_the_searchs_score_plus_on_an_image_edge_and_minus_on_none() {
+        let base = DepthRefineParams {
+            edge_weight: 4.0,
+            ..Default::default()
+        };
+        let with = |w: f64| DepthRefineParams {
+            search_crease_weight: w,
+            ..base.clone()
+        };
+        let truth = Pose::new(Matrix3::identity(), Vector3::zeros());
+        let score = |top: f32, side: f32, w: f64| {
+            let (block, cam, depth, gray) = an_oblique_block(top, side);
+            let view = [grey_view(&cam, &depth, &gray)];
+            let grads = [Some(Gradient::new(&gray, 640, 480, base.edge_sigma_px))];
+            support(&block, &view, &grads, &truth, 2.0, &with(w))
+        };
+        // The top-to-side crease is ~40 px long: shaded apart, it adds; shaded alike, it costs;
+        // twice the weight, twice as much either way.
+        let gain = score(200.0, 100.0, 1.0) - score(200.0, 100.0, 0.0);
+        assert!(gain > 4.0 * 30.0, "{gain}");
+        assert!((score(200.0, 100.0, 2.0) - score(200.0, 100.0, 0.0) - 2.0 * gain).abs() < 1e-6);
+        let cost = score(200.0, 200.0, 0.0) - score(200.0, 200.0, 1.0);
+        assert!(cost > 4.0 * 30.0, "{cost}");
+        // The refinement does not read it; bad values are errors naming the field.
+        let (block, cam, depth, gray) = an_oblique_block(200.0, 100.0);
+        let view = [grey_view(&cam, &depth, &gray)];
+        let start = Pose::new(
+            axis_angle(&Vector3::z(), 0.02),
+            Vector3::new(0.8, -0.6, 0.5),
+        );
+        let a = &refine_depth(&block, &view, &[start], &with(0.0)).unwrap()[0];
+        let b = &refine_depth(&block, &view, &[start], &with(3.0)).unwrap()[0];
+        assert_eq!((a.pose.r, a.pose.t), (b.pose.r, b.pose.t));
+        for bad in [-1.0, f64::NAN] {
+            let e = refine_depth(&block, &view, &[start], &with(bad)).unwrap_err();
+            assert!(e.to_string().contains("search_crease_weight"), "{e}");
+        }
+        for bad in [0.0, 180.0, f64::NAN] {
+            let q = DepthRefineParams {
+                search_crease_deg: bad,
+                ..base.clone()
+            };
+            let e = refine_depth(&block, &view, &[start], &q).unwrap_err();
+            assert!(e.to_string().contains("search_crease_deg"), "{e}");
+        }
+    }
+
+    #[test]
+    fn the_refinements_crease_pull_brings_an_offset_block_home() {
+        // Depth only on the top face (the sides shiny), its outline and crease edges in the image:
+        // with the creases pulled as well the offset start ends nearer the truth.
+        let (block, cam, full, gray) = an_oblique_block(200.0, 100.0);
+        let depth: Vec<f32> = full
+            .iter()
+            .zip(&gray)
+            .map(|(&d, &g)| if g == 200.0 { d } else { 0.0 })
+            .collect();
+        let view = [grey_view(&cam, &depth, &gray)];
+        let truth = Pose::new(Matrix3::identity(), Vector3::zeros());
+        let start = Pose::new(
+            axis_angle(&Vector3::z(), 0.02),
+            Vector3::new(0.8, -0.6, 0.5),
+        );
+        let off = |crease_weight: f64| {
+            let p = DepthRefineParams {
+                edge_weight: 4.0,
+                crease_weight,
+                ..to_convergence()
+            };
+            let r = refine_depth(&block, &view, &[start], &p).unwrap().remove(0);
+            assert!(r.success, "{crease_weight}: {r:?}");
+            // (the grey image is the pixel-sampled mask: its stairs cost a few tenths of a degree)
+            assert_near(&r, &truth, 0.3, 0.4);
+            (r.pose.t - truth.t).norm()
+        };
+        // The outline alone leaves the block ~0.25 mm off along the crease's normal.
+        let (alone, pulled) = (off(0.0), off(4.0));
+        assert!(pulled < 0.08 && pulled < alone / 3.0, "{alone} {pulled}");
+        let bad = DepthRefineParams {
+            crease_weight: -1.0,
+            ..to_convergence()
+        };
+        let e = refine_depth(&block, &view, &[start], &bad).unwrap_err();
+        assert!(e.to_string().contains("crease_weight"), "{e}");
     }
 
     #[test]

@@ -1049,6 +1049,9 @@ fn refine_depth<'py>(
             "a number or None",
         )?,
         search_finalists: kw.usize("search_finalists", b.search_finalists)?,
+        search_crease_weight: kw.f64("search_crease_weight", b.search_crease_weight)?,
+        search_crease_deg: kw.f64("search_crease_deg", b.search_crease_deg)?,
+        crease_weight: kw.f64("crease_weight", b.crease_weight)?,
     };
     kw.finish()?;
     let dv: Vec<depth_refine::DepthView> = cams
