@@ -522,12 +522,16 @@ fn accumulate(
         return;
     }
     // Creases: a pixel and its right or lower neighbour on faces turned apart by more than the
-    // crease angle; the image edge is searched for from between them along the step.
+    // crease angle; the image edge is searched for from between them along the step. Not within
+    // the search's reach of the outline, whose edge it could not be told from (a sheet part's
+    // 3 mm sides are 1-3 px wide in a 320x256 view).
     let cos_crease = p.search_crease_deg.to_radians().cos();
+    let near_outline = distance_outside(&r.index, bw, bh);
+    let clear = reach.ceil() as u32;
     for yy in 0..bh {
         for xx in 0..bw {
             let f = r.index[yy * bw + xx];
-            if f < 0 {
+            if f < 0 || near_outline[yy * bw + xx] <= clear {
                 continue;
             }
             let (gx, gy) = (xx + x0, yy + y0);
@@ -542,7 +546,7 @@ fn accumulate(
                     continue;
                 }
                 let g = r.index[ny * bw + nx];
-                if g < 0 || g == f {
+                if g < 0 || g == f || near_outline[ny * bw + nx] <= clear {
                     continue;
                 }
                 let (n1, n2) = (&mesh.normals[f as usize], &mesh.normals[g as usize]);
@@ -568,6 +572,47 @@ fn accumulate(
             }
         }
     }
+}
+
+/// Per pixel of a rendered window, the chessboard distance (px) to the nearest pixel the part
+/// does not cover (`index` < 0); the window's border counts as uncovered beyond it.
+fn distance_outside(index: &[i32], w: usize, h: usize) -> Vec<u32> {
+    let mut d: Vec<u32> = index.iter().map(|&f| u32::from(f >= 0)).collect();
+    // Two passes of the 8-neighbour chamfer: from the top left, then from the bottom right.
+    let at = |d: &[u32], x: i64, y: i64| {
+        if x < 0 || y < 0 || x >= w as i64 || y >= h as i64 {
+            0
+        } else {
+            d[y as usize * w + x as usize]
+        }
+    };
+    for y in 0..h as i64 {
+        for x in 0..w as i64 {
+            let i = y as usize * w + x as usize;
+            if d[i] > 0 {
+                let m = [(-1, -1), (0, -1), (1, -1), (-1, 0)]
+                    .iter()
+                    .map(|&(dx, dy)| at(&d, x + dx, y + dy))
+                    .min()
+                    .unwrap_or(0);
+                d[i] = m + 1;
+            }
+        }
+    }
+    for y in (0..h as i64).rev() {
+        for x in (0..w as i64).rev() {
+            let i = y as usize * w + x as usize;
+            if d[i] > 0 {
+                let m = [(1, 1), (0, 1), (-1, 1), (1, 0)]
+                    .iter()
+                    .map(|&(dx, dy)| at(&d, x + dx, y + dy))
+                    .min()
+                    .unwrap_or(0);
+                d[i] = d[i].min(m + 1);
+            }
+        }
+    }
+    d
 }
 
 /// The Jacobian (rotation, translation; world frame) of an image line's offset along the unit
@@ -1573,6 +1618,18 @@ mod tests {
             let e = refine_depth(&block, &view, &[start], &q).unwrap_err();
             assert!(e.to_string().contains("search_crease_deg"), "{e}");
         }
+    }
+
+    #[test]
+    fn distance_outside_counts_chessboard_steps_to_the_nearest_uncovered_pixel() {
+        // A 7 x 5 window covered but for its left column: the border beyond counts as uncovered.
+        let (w, h) = (7, 5);
+        let index: Vec<i32> = (0..w * h)
+            .map(|i| if i % w == 0 { -1 } else { 0 })
+            .collect();
+        let d = distance_outside(&index, w, h);
+        assert_eq!(&d[0..w], &[0, 1, 1, 1, 1, 1, 1]);
+        assert_eq!(&d[2 * w..3 * w], &[0, 1, 2, 3, 3, 2, 1]);
     }
 
     #[test]
