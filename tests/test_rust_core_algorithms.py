@@ -461,7 +461,8 @@ def test_refine_depth_leaves_a_pose_without_depth_and_names_bad_input():
         rust_core.refine_depth(empty, V, F, [(R0, t0)], search_outline_focal_px=-1.0)
     with pytest.raises(ValueError, match="search_finalists"):
         rust_core.refine_depth(empty, V, F, [(R0, t0)], search_finalists=0)
-    for key, bad in (("search_crease_weight", -1.0), ("search_crease_deg", 0.0), ("crease_weight", float("nan"))):
+    for key, bad in (("search_crease_weight", -1.0), ("search_crease_deg", 0.0), ("crease_weight", float("nan")),
+                     ("crease_focal_px", -5.0), ("crease_clear_px", float("inf"))):
         with pytest.raises(ValueError, match=key):
             rust_core.refine_depth(empty, V, F, [(R0, t0)], **{key: bad})
     with pytest.raises(ValueError, match="tau_end"):
@@ -563,7 +564,8 @@ def test_every_depth_refine_setting_of_the_config_reaches_refine_depth():
                             search_margin=3.5, search_margin_fraction=0.25, search_iterations=6,
                             search_shift_mm=[2.0, 4.0], search_outline_weight=12.0,
                             search_outline_focal_px=700.0, search_finalists=4, search_crease_weight=0.5,
-                            search_crease_deg=40.0, crease_weight=2.0)
+                            search_crease_deg=40.0, crease_weight=2.0, crease_focal_px=700.0,
+                            crease_clear_px=2.0)
     params = depth_refine_params(cfg)
     assert len(params) == len(DepthRefineConfig.model_fields) - 2  # all but what depth_refined reads
     assert params["keep_last_supported"] is True
@@ -574,8 +576,10 @@ def test_every_depth_refine_setting_of_the_config_reaches_refine_depth():
     assert params["search_finalists"] == 4
     with pytest.raises(ValueError, match="search_finalists"):
         DepthRefineConfig(search_finalists=0)
-    assert [params[k] for k in ("search_crease_weight", "search_crease_deg", "crease_weight")] == [0.5, 40.0, 2.0]
-    for bad in ({"search_crease_weight": -1.0}, {"search_crease_deg": 180.0}, {"crease_weight": -0.5}):
+    assert [params[k] for k in ("search_crease_weight", "search_crease_deg", "crease_weight", "crease_focal_px",
+                                "crease_clear_px")] == [0.5, 40.0, 2.0, 700.0, 2.0]
+    for bad in ({"search_crease_weight": -1.0}, {"search_crease_deg": 180.0}, {"crease_weight": -0.5},
+                {"crease_focal_px": 0.0}, {"crease_clear_px": -1.0}):
         with pytest.raises(ValueError, match=next(iter(bad))):
             DepthRefineConfig(**bad)
     assert [params[k] for k in ("search_below_pixels", "search_rounds", "search_margin",

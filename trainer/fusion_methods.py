@@ -111,7 +111,8 @@ def depth_refine_params(cfg: DepthRefineConfig) -> dict:
             "search_iterations": cfg.search_iterations, "search_outline_weight": cfg.search_outline_weight,
             "search_outline_focal_px": cfg.search_outline_focal_px, "search_finalists": cfg.search_finalists,
             "search_crease_weight": cfg.search_crease_weight, "search_crease_deg": cfg.search_crease_deg,
-            "crease_weight": cfg.crease_weight}
+            "crease_weight": cfg.crease_weight, "crease_focal_px": cfg.crease_focal_px,
+            "crease_clear_px": cfg.crease_clear_px}
 
 
 def refine_views(cameras: list[dict], depths: list[np.ndarray], grays: list[np.ndarray] | None) -> list[dict]:

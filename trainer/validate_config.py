@@ -160,16 +160,29 @@ class DepthRefineConfig(Section):
     # finalists and the merge below 0.382 / 1.10, none lost or worse, at 1.6x ours' time: short of
     # the rule's 0.02 mm, so not taken (20 short iterations: 0.401; 4-degree steps alone: 0.403).
     search_finalists: int = Field(1, ge=1, le=50)
-    # The search's score also weighs the rendered creases (neighbouring pixels on faces turned apart
-    # by more than search_crease_deg) at this fraction of the outline's weight, +1 on an image edge
-    # and -1 on none like a contour pixel. A part on its edge reflects the bin on its flank: its
-    # contact with the floor shows no edge, its bright top strip's creases do, and the outline alone
-    # prefers a pose turned onto the strip (session 34's diagnosis). 0 = off.
-    search_crease_weight: float = Field(0.0, ge=0, le=100)
+    # Creases (session 35): pixel pairs of the rendered part on faces turned apart by more than
+    # search_crease_deg (and more than crease_clear_px from the outline). The search's score counts
+    # them at search_crease_weight x the outline's weight, +1 on an image edge and -1 on none like
+    # a contour pixel, and the refinement pulls them onto the nearest image edge at crease_weight x
+    # edge_weight per crease pixel at crease_focal_px (scaled with each view's focal length, like
+    # the search's outline weight). Session 34's diagnosis: a part on its edge reflects the bin on
+    # its flank, its contact with the floor shows no edge while the bright top strip's creases do,
+    # so the outline alone prefers a pose turned onto the strip; a flat, well-seen part (never
+    # searched) slid 3 mm along its long axis, its outline's ends held by neighbours' edges, the
+    # hole's rim not counted. Session 35 (bracket_84, four tuning seeds 1000 / 3000 / 4000 / 5000,
+    # 24 scenes, 340 objects, rule written first: out/s35/RULE.txt, quoted in README), ours pooled
+    # 0.350 mm / 1.04 deg, 329 correct: the score alone (1, 0) 0.333 / 1.00; both at 1 0.273 / 0.93,
+    # none lost, the oracle 0.309 -> 0.218 mm; crease_weight 4 on seeds 1000 + 3000 0.333 mm but
+    # 1.14 -> 1.30 deg. At 320x256 (make test's synthetic scenes, fx 541.5) the bracket's 3 mm sides
+    # are 1-3 px: their creases, pulled at the full weight, moved the oracle on exact depth 0.14 ->
+    # 0.46 mm; at half (the focal scaling) 0.07. Leaving out creases within 4 px of the outline
+    # instead (crease_clear_px 4) lost a part on seed 1000 (0.23 -> 9.0 mm): at 640x512 those creases
+    # carry the gain.
+    search_crease_weight: float = Field(1.0, ge=0, le=100)
     search_crease_deg: float = Field(30.0, gt=0, lt=180)
-    # The refinement pulls the rendered creases onto the nearest image edge too, like the outline,
-    # at this fraction of edge_weight. 0 = the outline alone.
-    crease_weight: float = Field(0.0, ge=0, le=100)
+    crease_weight: float = Field(1.0, ge=0, le=100)
+    crease_focal_px: float | None = Field(1083.0, gt=0, le=1e5)
+    crease_clear_px: float = Field(0.0, ge=0, le=50)
     # After the refinement, estimates closer than this (of the diameter) are one part: the best
     # supported pose stays, with the group's highest confidence (fusion_methods.merge_duplicates);
     # 0 = off. Two hypotheses of one part, apart before the refinement, can end on it together: the

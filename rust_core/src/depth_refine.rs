@@ -15,6 +15,10 @@
 //! weighted offset in pixels, one Gauss-Newton system with the depth residuals. Depth fixes the
 //! part along the rays; the outline fixes it across them, where stereo blurred over its blocks is
 //! weakest (session 10: from the true pose on sensor depth, 0.52 mm / 1.23 deg -> 0.25 / 0.72).
+//! With `crease_weight` > 0 the rendered creases (faces turned apart by more than
+//! `search_crease_deg`, away from the outline) are pulled onto image edges the same way: a flat
+//! part's outline can be held by its neighbours' edges while it slides along its long axis, and
+//! the rim of its hole and its bends are what stop it (session 35).
 //! Tried and left out (session 9, tuning scenes): occlusion by the scene's other estimates (no
 //! better, and a wrong estimate overlapping a correct one blanked it out); dropping pixels within
 //! 1-3 px of the rendered silhouette or depth steps (worse: the thin side faces, only a few pixels
@@ -184,7 +188,8 @@ pub struct DepthRefineParams {
     /// crawl off as the band narrows, while the one behind it comes home.
     pub search_finalists: usize,
     /// The search's score also weighs the part's rendered creases (neighbouring pixels whose faces
-    /// turn by more than `search_crease_deg`) by this fraction of the outline's weight: a crease
+    /// turn by more than `search_crease_deg`, not within `edge_reach_px` of the rendered outline,
+    /// whose edge they could not be told from) by this fraction of the outline's weight: a crease
     /// pixel on an image edge counts +1, one on none -1, like a contour pixel. A part on its edge
     /// reflects the bin on its flank: its contact with the floor shows no edge, its bright top
     /// strip's creases do, and the outline alone prefers a pose turned onto the strip. 0 = off.
@@ -193,6 +198,12 @@ pub struct DepthRefineParams {
     /// The refinement pulls the rendered creases (as above, `search_crease_deg`) onto the nearest
     /// image edge too, at this fraction of `edge_weight`. 0 = the outline alone.
     pub crease_weight: f64,
+    /// With it, `crease_weight` is per crease pixel at this focal length (px) and scales with each
+    /// view's, like the search's outline weight (None: the same at every focal length).
+    pub crease_focal_px: Option<f64>,
+    /// Crease pixels within this many px (chessboard) of the rendered outline are left out, in the
+    /// score and the pull: closer, the nearest edge the search finds may be the outline's. 0 = none.
+    pub crease_clear_px: f64,
 }
 
 impl Default for DepthRefineParams {
@@ -228,6 +239,8 @@ impl Default for DepthRefineParams {
             search_crease_weight: 0.0,
             search_crease_deg: 30.0,
             crease_weight: 0.0,
+            crease_focal_px: None,
+            crease_clear_px: 0.0,
         }
     }
 }
@@ -276,6 +289,7 @@ impl DepthRefineParams {
             (self.search_margin_fraction, "search_margin_fraction"),
             (self.search_crease_weight, "search_crease_weight"),
             (self.crease_weight, "crease_weight"),
+            (self.crease_clear_px, "crease_clear_px"),
         ] {
             if !(v >= 0.0 && v.is_finite()) {
                 return Err(CoreError::input(name, "must be a finite number >= 0"));
@@ -294,6 +308,15 @@ impl DepthRefineParams {
             return Err(CoreError::input(
                 "search_crease_deg",
                 "must be in (0, 180) degrees",
+            ));
+        }
+        if self
+            .crease_focal_px
+            .is_some_and(|f| !(f > 0.0 && f.is_finite()))
+        {
+            return Err(CoreError::input(
+                "crease_focal_px",
+                "must be a finite number > 0",
             ));
         }
         if self.search_finalists == 0 {
@@ -523,15 +546,18 @@ fn accumulate(
     }
     // Creases: a pixel and its right or lower neighbour on faces turned apart by more than the
     // crease angle; the image edge is searched for from between them along the step. Not within
-    // the search's reach of the outline, whose edge it could not be told from (a sheet part's
-    // 3 mm sides are 1-3 px wide in a 320x256 view).
+    // crease_clear_px of the outline, whose edge it could not be told from there.
     let cos_crease = p.search_crease_deg.to_radians().cos();
     let near_outline = distance_outside(&r.index, bw, bh);
-    let clear = reach.ceil() as u32;
+    let cleared = |i: usize| near_outline[i] as f64 > p.crease_clear_px;
+    let crease_w = p.edge_weight
+        * p.crease_weight
+        * p.crease_focal_px
+            .map_or(1.0, |f| 0.5 * (view.cam.k[(0, 0)] + view.cam.k[(1, 1)]) / f);
     for yy in 0..bh {
         for xx in 0..bw {
             let f = r.index[yy * bw + xx];
-            if f < 0 || near_outline[yy * bw + xx] <= clear {
+            if f < 0 || !cleared(yy * bw + xx) {
                 continue;
             }
             let (gx, gy) = (xx + x0, yy + y0);
@@ -546,7 +572,7 @@ fn accumulate(
                     continue;
                 }
                 let g = r.index[ny * bw + nx];
-                if g < 0 || g == f || near_outline[ny * bw + nx] <= clear {
+                if g < 0 || g == f || !cleared(ny * bw + nx) {
                     continue;
                 }
                 let (n1, n2) = (&mesh.normals[f as usize], &mesh.normals[g as usize]);
@@ -567,7 +593,7 @@ fn accumulate(
                 if p.crease_weight > 0.0 {
                     let n = (dx as f64, dy as f64);
                     let jac = outline_jacobian(view.cam, pose, (gx as f64, gy as f64), z, n);
-                    acc.add(jac, res, w * p.edge_weight * p.crease_weight);
+                    acc.add(jac, res, w * crease_w);
                 }
             }
         }
@@ -1596,6 +1622,18 @@ mod tests {
         assert!((score(200.0, 100.0, 2.0) - score(200.0, 100.0, 0.0) - 2.0 * gain).abs() < 1e-6);
         let cost = score(200.0, 200.0, 0.0) - score(200.0, 200.0, 1.0);
         assert!(cost > 4.0 * 30.0, "{cost}");
+        // Cleared by more than the block's half-width from the outline, no crease is left.
+        let (block, cam, depth, gray) = an_oblique_block(200.0, 100.0);
+        let view = [grey_view(&cam, &depth, &gray)];
+        let grads = [Some(Gradient::new(&gray, 640, 480, base.edge_sigma_px))];
+        let cleared = DepthRefineParams {
+            crease_clear_px: 40.0,
+            ..with(1.0)
+        };
+        assert_eq!(
+            support(&block, &view, &grads, &truth, 2.0, &cleared),
+            support(&block, &view, &grads, &truth, 2.0, &with(0.0))
+        );
         // The refinement does not read it; bad values are errors naming the field.
         let (block, cam, depth, gray) = an_oblique_block(200.0, 100.0);
         let view = [grey_view(&cam, &depth, &gray)];
@@ -1663,6 +1701,28 @@ mod tests {
         // The outline alone leaves the block ~0.25 mm off along the crease's normal.
         let (alone, pulled) = (off(0.0), off(4.0));
         assert!(pulled < 0.08 && pulled < alone / 3.0, "{alone} {pulled}");
+        // Per crease pixel at a reference focal length: a view at half the reference pulls half.
+        let refined = |crease_weight: f64, crease_focal_px: Option<f64>| {
+            let p = DepthRefineParams {
+                edge_weight: 4.0,
+                crease_weight,
+                crease_focal_px,
+                ..to_convergence()
+            };
+            let r = refine_depth(&block, &view, &[start], &p).unwrap().remove(0);
+            (r.pose.r, r.pose.t)
+        };
+        let fx = cam.k[(0, 0)];
+        assert_eq!(refined(4.0, Some(2.0 * fx)), refined(2.0, None));
+        assert_eq!(refined(4.0, Some(fx)), refined(4.0, None));
+        for bad in [0.0, f64::NAN] {
+            let q = DepthRefineParams {
+                crease_focal_px: Some(bad),
+                ..to_convergence()
+            };
+            let e = refine_depth(&block, &view, &[start], &q).unwrap_err();
+            assert!(e.to_string().contains("crease_focal_px"), "{e}");
+        }
         let bad = DepthRefineParams {
             crease_weight: -1.0,
             ..to_convergence()

@@ -1052,6 +1052,8 @@ fn refine_depth<'py>(
         search_crease_weight: kw.f64("search_crease_weight", b.search_crease_weight)?,
         search_crease_deg: kw.f64("search_crease_deg", b.search_crease_deg)?,
         crease_weight: kw.f64("crease_weight", b.crease_weight)?,
+        crease_focal_px: kw.value("crease_focal_px", b.crease_focal_px, "a number or None")?,
+        crease_clear_px: kw.f64("crease_clear_px", b.crease_clear_px)?,
     };
     kw.finish()?;
     let dv: Vec<depth_refine::DepthView> = cams
