@@ -295,28 +295,18 @@ impl DepthRefineParams {
                 return Err(CoreError::input(name, "must be a finite number >= 0"));
             }
         }
-        if self
-            .search_outline_focal_px
-            .is_some_and(|f| !(f > 0.0 && f.is_finite()))
-        {
-            return Err(CoreError::input(
-                "search_outline_focal_px",
-                "must be a finite number > 0",
-            ));
+        for (v, name) in [
+            (self.search_outline_focal_px, "search_outline_focal_px"),
+            (self.crease_focal_px, "crease_focal_px"),
+        ] {
+            if let Some(f) = v {
+                pos(f, name)?;
+            }
         }
         if !(self.search_crease_deg > 0.0 && self.search_crease_deg < 180.0) {
             return Err(CoreError::input(
                 "search_crease_deg",
                 "must be in (0, 180) degrees",
-            ));
-        }
-        if self
-            .crease_focal_px
-            .is_some_and(|f| !(f > 0.0 && f.is_finite()))
-        {
-            return Err(CoreError::input(
-                "crease_focal_px",
-                "must be a finite number > 0",
             ));
         }
         if self.search_finalists == 0 {
