@@ -538,8 +538,13 @@ fn accumulate(
     // crease angle; the image edge is searched for from between them along the step. Not within
     // crease_clear_px of the outline, whose edge it could not be told from there.
     let cos_crease = p.search_crease_deg.to_radians().cos();
-    let near_outline = distance_outside(&r.index, bw, bh);
-    let cleared = |i: usize| near_outline[i] as f64 > p.crease_clear_px;
+    // (the distance only where it is asked for: this runs in every iteration)
+    let near_outline = (p.crease_clear_px > 0.0).then(|| distance_outside(&r.index, bw, bh));
+    let cleared = |i: usize| {
+        near_outline
+            .as_ref()
+            .is_none_or(|d| d[i] as f64 > p.crease_clear_px)
+    };
     let crease_w = p.edge_weight
         * p.crease_weight
         * p.crease_focal_px
