@@ -9,7 +9,6 @@ STAMPS  := $(VENV)/.stamps
 DEB_PKGS := libx11-6 libxrender1 libxfixes3 libxi6 libxkbcommon0 libxext6 libsm6 libgl1
 DEB_BENCH := libusb-1.0-0
 RUST_SRC := $(shell find rust_core/src -name '*.rs') Cargo.toml rust_core/Cargo.toml
-PY_SRC   := $(shell find generator trainer blender_scripts -name '*.py')
 
 export OPENCV_IO_ENABLE_OPENEXR := 1
 
@@ -46,7 +45,8 @@ $(STAMPS)/ext: $(STAMPS)/deps $(RUST_SRC) pyproject.toml
 	@touch $@
 
 lint: $(STAMPS)/ext
-	$(VENV)/bin/ruff check generator trainer blender_scripts tests bench
+	$(VENV)/bin/ruff check binsight tests bench
+	$(VENV)/bin/lint-imports
 	cargo fmt --all -- --check
 	cargo clippy --all-targets -- -D warnings
 	cargo clippy --features python -- -D warnings

@@ -28,12 +28,12 @@ from pathlib import Path
 import numpy as np
 
 import rust_core
-from generator import bop_io
-from generator.config import load_config
-from generator.symmetry import rotation
-from trainer.fusion_methods import depth_refine_params, fusion_params, refine_views
-from trainer.test_scenes import load_scene, scene_dirs
-from trainer.validate import load_object
+from binsight.cad.symmetry import rotation
+from binsight.config.schema import load_config
+from binsight.io import bop as bop_io
+from binsight.io.bop_scene import load_scene, scene_dirs
+from binsight.pose.fusion import depth_refine_params, fusion_params, refine_views
+from binsight.validate.run import load_object
 
 
 def object_cloud(scene, g: int, depth_of) -> np.ndarray:

@@ -3,7 +3,7 @@
     .venv/bin/python bench/bench_flips.py --data D --run RUN [--report R] [--config C] [--split test]
         [--set k=v]
 
-The bracket looks almost the same turned 180° (trainer/twins.py: its near-symmetry twins); what
+The bracket looks almost the same turned 180° (binsight/cad/twins.py: its near-symmetry twins); what
 tells the ends apart is a small part of its surface (the hole, the unequal legs). For every evaluated
 object of the test scenes (the validation's rule) and every view that sees it well (visible fraction
 at least `validate.min_visib_fract`) where a detection lies on it:
@@ -28,15 +28,15 @@ from pathlib import Path
 
 import numpy as np
 
-from generator import bop_io
-from generator.config import load_config
-from generator.errors import BinsightError
-from trainer import crops
-from trainer.infer import Predictor
-from trainer.rest import principal_axes, resting_axis
-from trainer.test_scenes import load_scene, scene_dirs
-from trainer.twins import near_symmetry_twins
-from trainer.validate import load_object
+from binsight.cad.rest import principal_axes, resting_axis
+from binsight.cad.twins import near_symmetry_twins
+from binsight.config.schema import load_config
+from binsight.infer.predictor import Predictor
+from binsight.io import bop as bop_io
+from binsight.io.bop_scene import load_scene, scene_dirs
+from binsight.io.errors import BinsightError
+from binsight.train import crops
+from binsight.validate.run import load_object
 
 SEPARATION_PX = 8.0
 

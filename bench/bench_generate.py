@@ -15,9 +15,9 @@ import tempfile
 import time
 from pathlib import Path
 
-from generator.config import load_config
-from generator.generate import generate
-from generator.heap import fix_mmap_threshold
+from binsight.config.schema import load_config
+from binsight.render.generate import generate
+from binsight.render.heap import fix_mmap_threshold
 
 
 def rss_mb() -> float:
@@ -37,7 +37,7 @@ def main() -> int:
     cfg = load_config(args.config, [*args.sets, f"generate.scenes={args.scenes}"])
     g = cfg.generate
     out = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="bench_gen_"))
-    fix_mmap_threshold()  # as `binsight generate` does (generator/heap.py)
+    fix_mmap_threshold()  # as `binsight generate` does (binsight/render/heap.py)
     t0, c0 = time.time(), time.process_time()
     rss0 = rss_mb()
     scene_rss: list[float] = []  # the generating process after each scene: growth vs first-scene loading

@@ -14,12 +14,12 @@ import argparse
 import sys
 from pathlib import Path
 
-from generator.config import load_config
-from trainer import dataset as ds
-from trainer.config_schema import TrainConfig
-from trainer.demo import run_demo
-from trainer.rest import RESTS
-from trainer.validate import LABELS, METHODS
+from binsight.cad.rest import RESTS
+from binsight.cli.demo import run_demo
+from binsight.config.schema import load_config
+from binsight.config.train import TrainConfig
+from binsight.train import dataset as ds
+from binsight.validate.run import LABELS, METHODS
 
 
 def data_sizes(out: Path, cfg: TrainConfig) -> dict[str, int]:

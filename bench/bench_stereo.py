@@ -25,11 +25,11 @@ from pathlib import Path
 import numpy as np
 from pydantic import ValidationError
 
-from generator import bop_io
-from generator.config import StereoConfig, _merge, format_validation_error, parse_set
-from generator.errors import BinsightError
-from generator.stereo import depth_quality, stereo_depth, view_seed
-from trainer.test_scenes import scene_dirs
+from binsight.config.schema import StereoConfig, _merge, format_validation_error, parse_set
+from binsight.io import bop as bop_io
+from binsight.io.bop_scene import scene_dirs
+from binsight.io.errors import BinsightError
+from binsight.stereo.matching import depth_quality, stereo_depth, view_seed
 
 KEYS = ("valid_fraction", "median_abs_error_mm", "p90_abs_error_mm", "within_2mm_fraction", "beyond_5mm_fraction")
 

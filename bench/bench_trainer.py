@@ -16,11 +16,11 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from generator.config import load_config
-from trainer.crops import N_INPUT_CHANNELS
-from trainer.losses import keypoint_loss
-from trainer.nets import KeypointExport, KeypointNet
-from trainer.train import optimisation_step, pick_channels_last, pick_device, pick_precision
+from binsight.config.schema import load_config
+from binsight.train.crops import N_INPUT_CHANNELS
+from binsight.train.losses import keypoint_loss
+from binsight.train.nets import KeypointExport, KeypointNet
+from binsight.train.train import optimisation_step, pick_channels_last, pick_device, pick_precision
 
 GOAL_CROPS_S = 60.0
 GOAL_MS = 5.0

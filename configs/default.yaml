@@ -1,4 +1,4 @@
-# binsight defaults, written out. Every key is validated by generator/config.py; --set overrides any.
+# binsight defaults, written out. Every key is validated by binsight/config/schema.py; --set overrides any.
 cad:
   units: auto                 # auto | mm | m | inch; auto refuses ambiguous extents
   plausible_size_mm: [10, 600]  # largest side of a part that `auto` accepts

@@ -19,9 +19,9 @@ import numpy as np
 import trimesh
 
 import rust_core
-from generator import bop_io
-from generator.cad_intake import intake, write_models
-from generator.config import CadConfig
+from binsight.cad.intake import intake, write_models
+from binsight.config.schema import CadConfig
+from binsight.io import bop as bop_io
 
 DEPTH_SCALE = 0.1  # mm per depth PNG unit
 

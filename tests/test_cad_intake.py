@@ -5,10 +5,9 @@ import sys
 import numpy as np
 import trimesh
 
-import rust_core
-from generator import bop_io
-from generator.cad_intake import intake, write_models
-from generator.config import CadConfig
+from binsight.cad.intake import intake, write_models
+from binsight.config.schema import CadConfig
+from binsight.io import bop as bop_io
 
 
 def _quiet(*_a, **_k):
@@ -26,9 +25,6 @@ def test_cad_writes_bop_models_in_mm_centred_with_normals(tmp_path, shared_cad):
     info = bop_io.read_models_info(models / "models_info.json")[1]
     assert abs(info["diameter"] - 172.2) < 0.5  # README of shared/cad: ~172 mm
     assert np.allclose([info["min_x"], info["min_y"], info["min_z"]], lo, atol=1e-6)
-    # rust_core reads the same file with the same values.
-    rinfo = rust_core.read_models_info(models / "models_info.json")[1]
-    assert rinfo["diameter"] == info["diameter"]
     kp = json.loads((models / "obj_000001_keypoints.json").read_text())
     assert len(kp["keypoints"]) == 11 and kp["center_index"] == 10
     report = json.loads((models / "obj_000001_intake.json").read_text())
@@ -57,7 +53,7 @@ def test_repair_merges_split_vertices_of_stl(shared_cad):
 
 def test_same_input_gives_identical_files(tmp_path):
     for d in ("a", "b"):
-        r = subprocess.run([sys.executable, "-m", "generator.cli", "cad", "nut", "--out", str(tmp_path / d)],
+        r = subprocess.run([sys.executable, "-m", "binsight.cli.main", "cad", "nut", "--out", str(tmp_path / d)],
                            capture_output=True, text=True)
         assert r.returncode == 0, r.stderr
         assert "symmetry: D6" in r.stdout

@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 import trimesh
 
-from generator.config import CadConfig
-from generator.errors import BinsightError
-from generator.mesh_load import load_mesh
+from binsight.cad.load import load_mesh
+from binsight.config.schema import CadConfig
+from binsight.io.errors import BinsightError
 
 
 def _write_stl(path, vertices, faces):
@@ -83,7 +83,7 @@ def test_cli_exits_2_and_writes_nothing_on_bad_input(tmp_path):
     bad = _write_stl(tmp_path / "flat.stl", [[0, 0, 0], [10, 0, 0], [0, 10, 0], [10, 10, 0]], [[0, 1, 2], [1, 3, 2]])
     out = tmp_path / "out"
     r = subprocess.run(
-        [sys.executable, "-m", "generator.cli", "cad", str(bad), "--out", str(out)], capture_output=True, text=True
+        [sys.executable, "-m", "binsight.cli.main", "cad", str(bad), "--out", str(out)], capture_output=True, text=True
     )
     assert r.returncode == 2
     assert "flat.stl" in r.stderr and "zero volume" in r.stderr
@@ -92,7 +92,7 @@ def test_cli_exits_2_and_writes_nothing_on_bad_input(tmp_path):
 
 def test_cli_rejects_a_bad_config_value_before_loading(tmp_path):
     r = subprocess.run(
-        [sys.executable, "-m", "generator.cli", "cad", "bracket", "--out", str(tmp_path / "o"),
+        [sys.executable, "-m", "binsight.cli.main", "cad", "bracket", "--out", str(tmp_path / "o"),
          "--set", "cad.max_faces=1"],
         capture_output=True, text=True,
     )

@@ -2,8 +2,8 @@ from pathlib import Path
 
 import pytest
 
-from generator.config import load_config
-from generator.errors import BinsightError
+from binsight.config.schema import load_config
+from binsight.io.errors import BinsightError
 
 REPO = Path(__file__).resolve().parents[1]
 

@@ -6,20 +6,20 @@ from __future__ import annotations
 import pytest
 import torch
 
-from generator.config import load_config
-from generator.errors import BinsightError
-from trainer import demo
+from binsight.cli import demo
+from binsight.config.schema import load_config
+from binsight.io.errors import BinsightError
 
 
 @pytest.fixture
 def calls(monkeypatch):
     seen: list[tuple] = []
-    import trainer.export
-    import trainer.train
+    import binsight.infer.export
+    import binsight.train.train
 
-    monkeypatch.setattr(trainer.train, "train", lambda data, run, cfg, resume=False, init=None:
+    monkeypatch.setattr(binsight.train.train, "train", lambda data, run, cfg, resume=False, init=None:
                         seen.append(("train", run.name, resume, init and init.name)))
-    monkeypatch.setattr(trainer.export, "export_run", lambda run: seen.append(("export", run.name)))
+    monkeypatch.setattr(binsight.infer.export, "export_run", lambda run: seen.append(("export", run.name)))
     return seen
 
 
@@ -37,7 +37,8 @@ def test_each_recipe_step_starts_resumes_exports_or_leaves_its_run_as_it_stands(
     _checkpoint(tmp_path / "unexported", finished=True, card=False)
     for name in ("done", "cut", "unexported", "new"):
         demo._train_once(tmp_path, tmp_path / name, cfg, tmp_path / "done")
-    assert calls == [("train", "cut", True, None), ("export", "unexported"), ("train", "new", False, "done")]
+    assert calls == [("train", "cut", True, None), ("export", "cut"), ("export", "unexported"),
+                     ("train", "new", False, "done"), ("export", "new")]
 
 
 def test_a_fine_tune_on_fewer_scenes_than_the_run_before_is_refused_naming_the_field():
@@ -55,9 +56,9 @@ def test_a_finished_later_network_skips_the_steps_before_it(tmp_path, calls, mon
     generated: list[tuple[str, int]] = []
     monkeypatch.setattr(demo, "generate", lambda cfg, data, split, preview=False:
                         generated.append((split, cfg.generate.scenes)))
-    import trainer.validate
+    import binsight.validate.run
 
-    monkeypatch.setattr(trainer.validate, "validate", lambda cfg, data, run, report, split, baselines:
+    monkeypatch.setattr(binsight.validate.run, "validate", lambda cfg, data, run, report, split, baselines:
                         calls.append(("validate", run.name)) or {})
     cfg = load_config(None, ["demo.train_scenes=4", "demo.test_scenes=2",
                              "demo.fine_tunes=[{train_scenes: 6, keypoint_epochs: 1},"
@@ -65,4 +66,5 @@ def test_a_finished_later_network_skips_the_steps_before_it(tmp_path, calls, mon
     _checkpoint(tmp_path / "run_ft1", finished=True, card=False)
     demo.run_demo(cfg, tmp_path, log=lambda *_: None)
     assert generated == [("test", 2), ("train_pbr", 8)]
-    assert calls == [("export", "run_ft1"), ("train", "run_ft2", False, "run_ft1"), ("validate", "run_ft2")]
+    assert calls == [("export", "run_ft1"), ("train", "run_ft2", False, "run_ft1"), ("export", "run_ft2"),
+                     ("validate", "run_ft2")]

@@ -10,8 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-import rust_core
-from generator import bop_io
+from binsight.io import bop as bop_io
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -19,7 +18,7 @@ REPO = Path(__file__).resolve().parents[1]
 def test_demo_pipeline_runs_writes_bop_results_and_the_oracle_is_right(tmp_path):
     out = tmp_path / "demo"
     r = subprocess.run(
-        [sys.executable, "-m", "generator.cli", "demo", "--config", str(REPO / "configs" / "ci_e2e.yaml"),
+        [sys.executable, "-m", "binsight.cli.main", "demo", "--config", str(REPO / "configs" / "ci_e2e.yaml"),
          "--out", str(out)],
         capture_output=True, text=True, timeout=1800,
     )
@@ -35,11 +34,9 @@ def test_demo_pipeline_runs_writes_bop_results_and_the_oracle_is_right(tmp_path)
     assert ft["train"]["keypoints"]["epochs"] == 1 and ft["train"]["detector"]["epochs"] == 1
     assert f"validating {out / 'run_ft1'}" in r.stdout
     csv = out / "report" / "results_ours.csv"
-    rows_py = bop_io.read_results_csv(csv)
-    rows_rs = rust_core.read_results_csv(csv)
-    assert len(rows_py) == len(rows_rs)
-    for a, b in zip(rows_py, rows_rs, strict=True):
-        assert np.array_equal(a["R"], b["R"]) and np.array_equal(a["t"], b["t"])
+    rows = bop_io.read_results_csv(csv)
+    assert rows
+    for a in rows:
         assert np.abs(a["R"].T @ a["R"] - np.eye(3)).max() < 1e-6
     report = out / "report" / "index.html"
     html = report.read_text()

@@ -11,15 +11,17 @@ import pytest
 import trimesh
 from mesh_fixtures import bar_with_a_crowded_end
 
-import trainer.model_points
-from generator import atomic, cad_intake, eval_model
-from generator.cad_intake import intake, write_models
-from generator.config import CadConfig
-from generator.dataset_check import check_dataset
-from generator.errors import BinsightError
-from generator.eval_model import FINE_FACE_BUDGET, eval_mesh, fine_mesh, surface_points
-from generator.parts import build_part
-from trainer.model_points import eval_points
+import binsight.cad.model_points
+from binsight.cad import eval_model
+from binsight.cad import intake as cad_intake
+from binsight.cad.eval_model import FINE_FACE_BUDGET, eval_mesh, fine_mesh, surface_points
+from binsight.cad.intake import intake, write_models
+from binsight.cad.model_points import eval_points
+from binsight.cad.parts import build_part
+from binsight.config.schema import CadConfig
+from binsight.io import atomic
+from binsight.io.check import check_dataset
+from binsight.io.errors import BinsightError
 
 CFG = CadConfig(surface_samples=2000, symmetry="none")
 
@@ -106,7 +108,7 @@ def test_intake_writes_models_eval_that_validation_scores_on(tmp_path, monkeypat
     # Its vertices are the even points drawn from models/ (stored as float32)...
     assert np.allclose(em.vertices, surface_points(model), atol=1e-5)
     # ...and validation takes them from the file, not by sampling again.
-    monkeypatch.setattr(trainer.model_points, "surface_points", lambda *a, **k: pytest.fail("sampled"))
+    monkeypatch.setattr(binsight.cad.model_points, "surface_points", lambda *a, **k: pytest.fail("sampled"))
     assert np.array_equal(eval_points(tmp_path, 1, model), np.asarray(em.vertices, float))
     record = json.loads((tmp_path / "models_eval" / "obj_000001_eval.json").read_text())
     assert record["points"] == 5000 and record["model"] == "models/obj_000001.ply"

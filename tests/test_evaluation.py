@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from trainer.evaluation import OBJECT_COLUMNS, Tally, objects_csv, score_scene
-from trainer.fusion_methods import Estimate
+from binsight.evaluate.scoring import OBJECT_COLUMNS, Tally, objects_csv, score_scene
+from binsight.pose.fusion import Estimate
 
 
 def test_summary_reports_mean_and_median_error_of_correct_detections():

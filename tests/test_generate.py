@@ -16,10 +16,10 @@ import pytest
 import trimesh
 
 import rust_core
-from generator import bop_io
-from generator.config import load_config
-from generator.dataset_check import check_dataset
-from generator.generate import generate
+from binsight.config.schema import load_config
+from binsight.io import bop as bop_io
+from binsight.io.check import check_dataset
+from binsight.render.generate import generate
 
 REPO = Path(__file__).resolve().parents[1]
 TINY = REPO / "configs" / "ci_tiny.yaml"
@@ -169,7 +169,7 @@ def test_rerun_skips_complete_scenes_and_extends(dataset, tmp_path):
 
 def test_killed_run_leaves_nothing_partial_and_resumes(dataset, tmp_path):
     out = tmp_path / "killed"
-    cmd = [sys.executable, "-m", "generator.cli", "generate", "--config", str(TINY), "--out", str(out),
+    cmd = [sys.executable, "-m", "binsight.cli.main", "generate", "--config", str(TINY), "--out", str(out),
            "--scenes", "2"]
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
     deadline = time.time() + 120
@@ -190,14 +190,14 @@ def test_killed_run_leaves_nothing_partial_and_resumes(dataset, tmp_path):
 
 
 def test_missing_cad_and_unwritable_output_fail_before_rendering(tmp_path):
-    r = subprocess.run([sys.executable, "-m", "generator.cli", "generate", "--config", str(TINY), "--out",
+    r = subprocess.run([sys.executable, "-m", "binsight.cli.main", "generate", "--config", str(TINY), "--out",
                         str(tmp_path / "o"), "--set", "generate.part=/nonexistent/part.stl"],
                        capture_output=True, text=True)
     assert r.returncode == 2 and "part.stl" in r.stderr and "not found" in r.stderr
     assert not (tmp_path / "o" / "train_pbr").exists()
     blocker = tmp_path / "file"
     blocker.write_text("x")
-    r = subprocess.run([sys.executable, "-m", "generator.cli", "generate", "--config", str(TINY), "--out",
+    r = subprocess.run([sys.executable, "-m", "binsight.cli.main", "generate", "--config", str(TINY), "--out",
                         str(blocker / "sub")], capture_output=True, text=True)
     assert r.returncode == 2 and "not writable" in r.stderr
 

@@ -1,4 +1,4 @@
-"""generator.heap: with the fixed mmap threshold a freed image no longer sends later images into the
+"""binsight.render.heap: with the fixed mmap threshold a freed image no longer sends later images into the
 fragmenting heap (glibc; the check runs in fresh processes, the setting is process-wide)."""
 
 from __future__ import annotations
@@ -11,7 +11,7 @@ PROBE = """
 import sys
 import numpy as np
 if sys.argv[1] == "fixed":
-    from generator.heap import fix_mmap_threshold
+    from binsight.render.heap import fix_mmap_threshold
     assert fix_mmap_threshold()
 big = np.ones(2_600_000 // 8)  # a float64 640x512 depth image: mmapped at glibc's start threshold
 del big                         # freeing it raises the dynamic threshold to its size
@@ -35,7 +35,7 @@ def _where(mode: str) -> str:
 def test_fixed_threshold_keeps_images_out_of_the_heap_after_a_larger_one_was_freed():
     if platform.libc_ver()[0] != "glibc":
         # Elsewhere the setting does not exist: the call must say so rather than pretend.
-        probe = "from generator.heap import fix_mmap_threshold as f; print(f())"
+        probe = "from binsight.render.heap import fix_mmap_threshold as f; print(f())"
         r = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, check=True)
         assert r.stdout.strip() == "False"
         return

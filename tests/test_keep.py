@@ -11,11 +11,11 @@ import torch
 from synthetic_bop import make_dataset
 from trainer_helpers import quiet, tiny_config
 
-from generator.cli import main
-from generator.errors import BinsightError
-from trainer.export import export_run
-from trainer.keep import RESUME_ONLY, keep_run
-from trainer.train import CHECKPOINT, TrainingInterrupted, load_checkpoint, train
+from binsight.cli.main import main
+from binsight.infer.export import export_run
+from binsight.io.errors import BinsightError
+from binsight.train.keep import RESUME_ONLY, keep_run
+from binsight.train.train import CHECKPOINT, TrainingInterrupted, load_checkpoint, train
 
 
 @pytest.fixture(scope="module")

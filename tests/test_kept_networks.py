@@ -9,10 +9,10 @@ from pathlib import Path
 
 import pytest
 
-from generator.cad_intake import intake
-from generator.config import load_config
-from trainer.dataset import ObjectInfo
-from trainer.train import CHECKPOINT, build_models, init_from, load_checkpoint
+from binsight.cad.intake import intake
+from binsight.config.schema import load_config
+from binsight.train.dataset import ObjectInfo
+from binsight.train.train import CHECKPOINT, build_models, init_from, load_checkpoint
 
 REPO = Path(__file__).resolve().parents[1]
 KEPT = sorted((REPO / "bench" / "networks").glob(f"*/{CHECKPOINT}"))

@@ -3,8 +3,8 @@ import itertools
 import numpy as np
 import trimesh
 
-from generator.mesh_figures import diameter, farthest_point_sampling, keypoints
-from generator.parts import build_part
+from binsight.cad.figures import diameter, farthest_point_sampling, keypoints
+from binsight.cad.parts import build_part
 
 
 def test_diameter_equals_brute_force_over_all_vertex_pairs():

@@ -8,11 +8,11 @@ import trimesh
 from mesh_fixtures import bar_with_a_crowded_end
 
 import rust_core
-from generator.cad_intake import intake, write_models
-from generator.config import CadConfig
-from generator.errors import BinsightError
-from trainer.model_points import eval_points, surface_points
-from trainer.validate import load_object
+from binsight.cad.intake import intake, write_models
+from binsight.cad.model_points import eval_points, surface_points
+from binsight.config.schema import CadConfig
+from binsight.io.errors import BinsightError
+from binsight.validate.run import load_object
 
 
 def _turn_about_the_crowded_end(deg: float) -> tuple[np.ndarray, np.ndarray]:

@@ -9,9 +9,9 @@ import pytest
 from synthetic_bop import make_dataset
 from trainer_helpers import quiet, tiny_config
 
-from generator.errors import BinsightError
-from trainer import dataset as ds
-from trainer.train import _indices, prepare
+from binsight.io.errors import BinsightError
+from binsight.train import dataset as ds
+from binsight.train.train import _indices, prepare
 
 
 @pytest.fixture(scope="module")

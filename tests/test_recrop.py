@@ -1,4 +1,4 @@
-"""Ours' second pass (trainer/recrop.py): visibility of a posed part, re-fusion of a group with the
+"""Ours' second pass (binsight/pose/recrop.py): visibility of a posed part, re-fusion of a group with the
 views it missed, duplicate suppression."""
 
 from dataclasses import replace
@@ -8,8 +8,8 @@ import pytest
 from synthetic_fusion import K_CAM, add_error, bracket, cameras, detections, fps_keypoints, gt_pose, rot
 
 import rust_core
-from trainer.fusion_methods import Estimate, multi_view
-from trainer.recrop import Surface, refine, suppress_duplicates, visible_box
+from binsight.pose.fusion import Estimate, multi_view
+from binsight.pose.recrop import Surface, refine, suppress_duplicates, visible_box
 
 
 @pytest.fixture(scope="module")
@@ -80,7 +80,7 @@ def test_suppress_duplicates_keeps_the_most_confident_of_each_place():
 
 
 def test_merging_after_the_refinement_keeps_the_best_supported_pose_with_the_groups_confidence():
-    from trainer.fusion_methods import merge_duplicates
+    from binsight.pose.fusion import merge_duplicates
 
     # Two estimates the refinement brought onto one part: the more confident is the worse supported.
     loud = replace(_est([0, 0, 0], 0.9), support=5000.0, views=[0, 1], detections=[4])

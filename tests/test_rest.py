@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import trimesh
 
-from trainer.rest import principal_axes, rests
+from binsight.cad.rest import principal_axes, rests
 
 
 def _rot(axis: str, deg: float) -> np.ndarray:

@@ -213,7 +213,7 @@ def test_estimate_poses_finds_both_objects(model, dtype):
 def test_estimate_poses_twins_only_add_starts(model, dtype):
     """An identity twin repeats each start (same best pose); a half turn about the bracket's long
     axis, a wrong start for this asymmetric part, loses to the right pose on confidence."""
-    from trainer.twins import half_turn
+    from binsight.cad.twins import half_turn
 
     p, n, kps = model
     poses = [gt_pose(0.3, [-60, 0, 20]), gt_pose(2.0, [70, 10, 20])]
@@ -505,8 +505,8 @@ def test_refine_depth_silhouette_term_fixes_a_sideways_offset_depth_cannot_see()
 def test_the_configs_refinement_brings_home_a_part_with_little_depth_by_its_outline():
     # A shiny part: stereo finds 3% of it (under 200 depth pixels over 4 views), the grey image
     # still shows its outline. The default floor (100 pixels) refines it; the old 1000 left it.
-    from trainer.fusion_methods import depth_refine_params
-    from trainer.validate_config import DepthRefineConfig
+    from binsight.config.validate import DepthRefineConfig
+    from binsight.pose.fusion import depth_refine_params
 
     V, F = l_part_mesh()
     Rg, tg = gt_pose(0.8, [0.0, 0.0, 0.0])
@@ -537,8 +537,8 @@ def shiny_l_part_views(Rg, tg, seed=4):
 def test_the_configs_turn_search_brings_home_a_shiny_part_turned_past_the_refinements_reach():
     # Turned 20-24 deg about its short axes, the part's few depth pixels leave the band and the
     # refinement gives the pose back; the default search refines its turns and one comes home.
-    from trainer.fusion_methods import depth_refine_params
-    from trainer.validate_config import DepthRefineConfig
+    from binsight.config.validate import DepthRefineConfig
+    from binsight.pose.fusion import depth_refine_params
 
     V, F = l_part_mesh()
     Rg, tg = gt_pose(0.8, [0.0, 0.0, 0.0])
@@ -556,8 +556,8 @@ def test_the_configs_turn_search_brings_home_a_shiny_part_turned_past_the_refine
 
 
 def test_every_depth_refine_setting_of_the_config_reaches_refine_depth():
-    from trainer.fusion_methods import depth_refine_params
-    from trainer.validate_config import DepthRefineConfig
+    from binsight.config.validate import DepthRefineConfig
+    from binsight.pose.fusion import depth_refine_params
 
     cfg = DepthRefineConfig(keep_last_supported=True, search_steps=2, search_step_deg=10.0,
                             search_refine_each=False, search_below_pixels=7, search_rounds=2,

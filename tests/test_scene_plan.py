@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from generator.config import load_config
-from generator.scene_plan import plan_scene
+from binsight.config.schema import load_config
+from binsight.scene.plan import plan_scene
 
 
 def _irradiance_at_bin_centre(light: dict) -> float:

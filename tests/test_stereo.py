@@ -9,10 +9,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from generator import bop_io
-from generator.config import StereoConfig, load_config
-from generator.generate import generate
-from generator.stereo import disparity_range, stereo_depth
+from binsight.config.schema import StereoConfig, load_config
+from binsight.io import bop as bop_io
+from binsight.render.generate import generate
+from binsight.stereo.matching import disparity_range, stereo_depth
 
 # A small top-down scene at 0.7 m: 480x384, one view, four parts. Part pixels hidden from the right
 # camera by another part can have no stereo depth on any sensor, so the valid fraction depends on how

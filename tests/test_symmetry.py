@@ -3,10 +3,10 @@ import json
 import numpy as np
 import pytest
 
-from generator.errors import BinsightError
-from generator.mesh_figures import diameter
-from generator.parts import EXPECTED_SYMMETRY, build_part
-from generator.symmetry import detect_symmetries, load_declared
+from binsight.cad.figures import diameter
+from binsight.cad.parts import EXPECTED_SYMMETRY, build_part
+from binsight.cad.symmetry import detect_symmetries, load_declared
+from binsight.io.errors import BinsightError
 
 
 def _detect(name):

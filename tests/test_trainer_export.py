@@ -13,15 +13,15 @@ import torch
 from synthetic_bop import make_dataset
 from trainer_helpers import quiet, tiny_config
 
-from generator import bop_io
-from generator.config import Config
-from generator.errors import BinsightError
-from trainer import dataset as ds
-from trainer.crops import CropMap, box_centre_side, make_targets, project, warp
-from trainer.export import CARD_KEY
-from trainer.infer import Predictor, candidates
-from trainer.nets import DetectorExport, KeypointExport
-from trainer.train import build_models, load_checkpoint, train
+from binsight.config.schema import Config
+from binsight.infer.export import CARD_KEY, export_run
+from binsight.infer.predictor import Predictor, candidates
+from binsight.io import bop as bop_io
+from binsight.io.errors import BinsightError
+from binsight.train import dataset as ds
+from binsight.train.crops import CropMap, box_centre_side, make_targets, project, warp
+from binsight.train.nets import DetectorExport, KeypointExport
+from binsight.train.train import build_models, load_checkpoint, train
 
 
 @pytest.fixture(scope="module")
@@ -29,6 +29,7 @@ def run(tmp_path_factory):
     root = tmp_path_factory.mktemp("export")
     data = make_dataset(root / "data", n_scenes=2, n_views=2, size=(160, 128))
     train(data, root / "run", tiny_config(), log=quiet)
+    export_run(root / "run", log=quiet)
     return root / "run"
 
 

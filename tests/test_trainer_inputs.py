@@ -7,12 +7,12 @@ import pytest
 from synthetic_bop import make_dataset
 from trainer_helpers import quiet, tiny_config
 
-from generator import bop_io
-from generator.cli import main
-from generator.errors import BinsightError
-from trainer.crops import CropMap, make_input, warp
-from trainer.det_targets import centernet_targets, decode
-from trainer.train import train
+from binsight.cli.main import main
+from binsight.io import bop as bop_io
+from binsight.io.errors import BinsightError
+from binsight.train.crops import CropMap, make_input, warp
+from binsight.train.det_targets import centernet_targets, decode
+from binsight.train.train import train
 
 
 @pytest.fixture(scope="module")
@@ -100,8 +100,8 @@ def test_centernet_targets_decode_back_to_the_boxes():
 
 
 def test_flipped_detector_images_keep_their_boxes_on_the_parts():
-    from trainer.augment import flip_boxes
-    from trainer.config_schema import AugmentConfig
+    from binsight.config.train import AugmentConfig
+    from binsight.train.augment import flip_boxes
 
     h, w = 32, 48
     rgb = np.zeros((h, w, 3), np.float32)
@@ -120,8 +120,8 @@ def test_flipped_detector_images_keep_their_boxes_on_the_parts():
 
 def test_narrow_nets_train_without_channels_last_where_onednn_would_corrupt_memory(data, tmp_path):
     # The tiny nets' 1x1 strided convs have 8 input channels: NHWC backward aborts on AVX-512 CPUs.
-    from generator.config import load_config
-    from trainer.train import build_models, channels_last_unsafe
+    from binsight.config.schema import load_config
+    from binsight.train.train import build_models, channels_last_unsafe
 
     assert channels_last_unsafe(build_models(tiny_config().train, 11)) == [
         "keypoints.l2.0.down.0", "detector.l1.0.down.0", "detector.l2.0.down.0",

@@ -5,7 +5,7 @@ from __future__ import annotations
 from synthetic_bop import make_dataset
 from trainer_helpers import quiet, tiny_config
 
-from trainer.train import train
+from binsight.train.train import train
 
 
 def test_overfitting_20_crops_reaches_mask_iou_and_keypoint_error_bars(tmp_path):

@@ -12,9 +12,10 @@ import torch
 from synthetic_bop import make_dataset
 from trainer_helpers import quiet, tiny_config
 
-from generator.errors import BinsightError
-from trainer import dataset as ds
-from trainer.train import TrainingInterrupted, load_checkpoint, train
+from binsight.infer.export import export_run
+from binsight.io.errors import BinsightError
+from binsight.train import dataset as ds
+from binsight.train.train import TrainingInterrupted, load_checkpoint, train
 
 SETS = ("train.keypoints.epochs=2", "train.detector.epochs=2", "train.checkpoint_every=3")
 
@@ -48,6 +49,7 @@ def test_resume_after_sigint_gives_the_same_weights_as_an_uninterrupted_run(data
     for net in ("keypoints", "detector"):
         for name, t in a[net].items():
             assert torch.equal(t, b[net][name]), f"{net}.{name} differs after resume"
+    export_run(tmp_path / "cut", log=quiet)
     assert (tmp_path / "cut" / "keypoints.onnx").is_file()
 
 
@@ -86,7 +88,7 @@ def test_init_starts_a_new_run_from_another_runs_weights(data, tmp_path):
     c = _weights(tmp_path / "fresh")
     assert fresh["global_step"] == tuned["global_step"]
     assert any(not torch.equal(t, c["keypoints"][n]) for n, t in b["keypoints"].items())
-    card = json.loads((tmp_path / "tuned" / "model_card.json").read_text())
+    card = export_run(tmp_path / "tuned", log=quiet)
     assert card["training"]["init"]["run"] == tuned["init"]["run"]
     assert card["metrics"]["detector"]["from_init"] and "from_init" not in card["metrics"]["keypoints"]
 

@@ -1,9 +1,9 @@
-"""Near-symmetry twins: which 180-degree turns look like the part (trainer/twins.py)."""
+"""Near-symmetry twins: which 180-degree turns look like the part (binsight/cad/twins.py)."""
 
 import numpy as np
 import trimesh
 
-from trainer.twins import half_turn, near_symmetry_twins
+from binsight.cad.twins import half_turn, near_symmetry_twins
 
 
 def test_half_turn_is_a_rotation_of_order_two():

@@ -2,10 +2,10 @@
 
 import pytest
 
-from generator.cad_intake import intake
-from generator.config import CadConfig
-from generator.errors import BinsightError
-from generator.units import decide_units
+from binsight.cad.intake import intake
+from binsight.cad.units import decide_units
+from binsight.config.schema import CadConfig
+from binsight.io.errors import BinsightError
 
 
 def _quiet(*_a, **_k):

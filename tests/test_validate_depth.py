@@ -8,9 +8,9 @@ import shutil
 import pytest
 from synthetic_bop import make_dataset
 
-from generator.config import load_config
-from generator.errors import BinsightError
-from trainer.validate import validate
+from binsight.config.schema import load_config
+from binsight.io.errors import BinsightError
+from binsight.validate.run import validate
 
 
 @pytest.fixture(scope="module")

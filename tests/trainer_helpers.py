@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from generator.config import Config, load_config
+from binsight.config.schema import Config, load_config
 
 # Small nets, small crops, one thread, no progress bars.
 TINY = [

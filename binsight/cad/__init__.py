@@ -1,0 +1,1 @@
+"""CAD intake: units, repair, symmetry, keypoints, the evaluation model and the part's geometry."""

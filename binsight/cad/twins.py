@@ -1,0 +1,41 @@
+"""Near-symmetries of a part: 180° turns that look almost the same, as start poses for ICP.
+
+A keypoint network can confuse the two ends of a part that looks nearly the same turned round (the
+zigzag bracket from above); every RANSAC hypothesis is then flipped. Each turn kept here is applied
+to every hypothesis and refined by ICP too, and the confidence picks among all (rust_core's
+`twins`). Candidates: 180° about each principal axis of the surface, through the model origin (BOP:
+the bounding-box centre); kept when the turned surface lies within `max_fraction` × diameter of
+the original (mean nearest-neighbour distance, both ways).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import trimesh
+from scipy.spatial import cKDTree
+
+from binsight.cad.symmetry import about_point, rotation
+
+
+def half_turn(axis: np.ndarray) -> np.ndarray:
+    """4×4 rotation by 180° about an axis through the origin."""
+    return about_point(rotation(axis, np.pi), np.zeros(3))
+
+
+def near_symmetry_twins(
+    mesh: trimesh.Trimesh, diameter: float, max_fraction: float, samples: int = 20_000
+) -> np.ndarray:
+    """(S, 4, 4) model-frame transforms, S may be 0."""
+    if max_fraction <= 0:
+        return np.zeros((0, 4, 4))
+    pts, _ = trimesh.sample.sample_surface_even(mesh, samples, seed=1)
+    tree = cKDTree(pts)
+    _, _, axes = np.linalg.svd(pts - pts.mean(0), full_matrices=False)
+    out = []
+    for ax in axes:
+        T = half_turn(ax)
+        turned = pts @ T[:3, :3].T
+        d = 0.5 * (tree.query(turned)[0].mean() + cKDTree(turned).query(pts)[0].mean())
+        if d <= max_fraction * diameter:
+            out.append(T)
+    return np.array(out).reshape(-1, 4, 4)

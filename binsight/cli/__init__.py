@@ -1,0 +1,1 @@
+"""The binsight command and its recipes."""

@@ -1,0 +1,185 @@
+"""The `binsight` command. Each subcommand takes --config FILE and any number of --set key=value."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Callable
+from pathlib import Path
+
+from binsight.io.errors import BinsightError
+
+
+def _common(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--config", metavar="FILE", help="YAML preset (see configs/)")
+    p.add_argument(
+        "--set",
+        dest="sets",
+        metavar="KEY=VALUE",
+        action="append",
+        default=[],
+        help="override a config value, e.g. --set cad.n_keypoints=12 (repeatable)",
+    )
+
+
+def cmd_cad(args: argparse.Namespace) -> int:
+    from binsight.cad.intake import intake, write_models
+    from binsight.config.schema import load_config
+
+    sets = list(args.sets)
+    if args.units:
+        sets.append(f"cad.units={args.units}")
+    if args.symmetry:
+        sets.append(f"cad.symmetry={args.symmetry}")
+    cfg = load_config(args.config, sets)
+    res = intake(args.part, cfg.cad, obj_id=args.obj_id)
+    models = write_models(res, args.out, cfg.cad)
+    print(f"wrote {models}/obj_{args.obj_id:06d}.ply, models_info.json, keypoints and intake report; "
+          f"models_eval/obj_{args.obj_id:06d}.ply (even surface points for ADD)")
+    return 0
+
+
+def cmd_check(args: argparse.Namespace) -> int:
+    from binsight.config.schema import load_config
+    from binsight.io.check import check_dataset
+
+    load_config(args.config, args.sets)
+    s = check_dataset(args.dataset)
+    splits = ", ".join(f"{k}: {v} scenes" for k, v in s.scenes.items()) or "no scenes"
+    print(f"ok: objects {s.models}; {splits}; {s.images} images, {s.instances} annotated instances")
+    return 0
+
+
+def cmd_generate(args: argparse.Namespace) -> int:
+    from binsight.config.schema import load_config
+    from binsight.render.generate import generate
+    from binsight.render.heap import fix_mmap_threshold
+
+    sets = list(args.sets)
+    for key, value in (("scenes", args.scenes), ("seed", args.seed), ("workers", args.workers)):
+        if value is not None:
+            sets.append(f"generate.{key}={value}")
+    cfg = load_config(args.config, sets)
+    fix_mmap_threshold()  # memory stays flat over long runs (binsight/render/heap.py)
+    reports = generate(cfg, args.out, args.split, preview=args.preview)
+    return 0 if all(r.status != "failed" for r in reports) else 1
+
+
+def cmd_validate(args: argparse.Namespace) -> int:
+    from binsight.config.schema import load_config
+    from binsight.validate.run import validate
+
+    sets = list(args.sets)
+    cfg = load_config(args.config, sets)
+    validate(cfg, args.data, args.run, args.out, split=args.split, views=args.views, baselines=args.baselines,
+             oracle_only=args.oracle_only)
+    return 0
+
+
+def cmd_demo(args: argparse.Namespace) -> int:
+    from binsight.cli.demo import run_demo
+    from binsight.config.schema import load_config
+
+    cfg = load_config(args.config, args.sets)
+    run_demo(cfg, args.out)
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from binsight import __version__
+    from binsight.cad.parts import PARTS
+
+    p = argparse.ArgumentParser(
+        prog="binsight",
+        description="Synthetic multi-view bin-picking datasets, keypoint networks and 6D pose validation.",
+    )
+    p.add_argument("--version", action="version", version=f"binsight {__version__}")
+    sub = p.add_subparsers(dest="command", metavar="COMMAND", required=True)
+
+    c = sub.add_parser(
+        "cad",
+        help="CAD file (or embedded part) -> BOP models/ with figures, keypoints and symmetries",
+        description="Load, check, repair and measure a part; write BOP models/ (mm) with keypoints.",
+    )
+    c.add_argument("part", help=f"STL/OBJ/PLY/OFF/GLB file, or an embedded part: {', '.join(PARTS)}")
+    c.add_argument("--out", required=True, metavar="DIR", help="dataset folder; writes DIR/models/")
+    c.add_argument("--units", choices=["auto", "mm", "m", "inch"], help="units of the file (default: auto)")
+    c.add_argument("--symmetry", metavar="auto|none|FILE", help="symmetry detection or a BOP-style JSON file")
+    c.add_argument("--obj-id", type=int, default=1, help="BOP object id (default 1)")
+    _common(c)
+    c.set_defaults(func=cmd_cad)
+
+    g = sub.add_parser(
+        "generate",
+        help="render a BOP dataset of physics-dropped bins seen from eye-in-hand views (Blender)",
+        description="Deterministic, resumable synthetic bin-picking scenes in BOP format.",
+    )
+    g.add_argument("--out", required=True, metavar="DIR", help="dataset folder (models/, camera.json, SPLIT/)")
+    g.add_argument("--split", default="train_pbr", choices=["train_pbr", "test"])
+    g.add_argument("--scenes", type=int, help="number of scenes (default from config: generate.scenes)")
+    g.add_argument("--seed", type=int, help="dataset seed (generate.seed)")
+    g.add_argument("--workers", type=int, help="parallel Blender processes (generate.workers)")
+    g.add_argument("--preview", action="store_true", help="write a contact sheet of the first scene")
+    _common(g)
+    g.set_defaults(func=cmd_generate)
+
+    v = sub.add_parser(
+        "validate",
+        help="the whole pipeline on BOP test scenes, with single-view, pose-fusion and oracle baselines",
+        description="Detector -> keypoint net (onnxruntime) -> multi-view fusion -> RANSAC -> filtered ICP -> "
+        "confidence, scored like the paper's Table II; writes a BOP results CSV and REPORT/index.html.",
+    )
+    v.add_argument("--data", required=True, metavar="DIR", help="BOP dataset (from `binsight generate`)")
+    v.add_argument("--run", metavar="RUN", help="trained and exported run (from `binsight train` + `export`)")
+    v.add_argument("--out", required=True, metavar="REPORT", help="report folder")
+    v.add_argument("--split", choices=["test", "train_pbr"], help="default from config: validate.split (test)")
+    v.add_argument("--views", type=int, help="use the first V views of each scene (default: all)")
+    v.add_argument("--baselines", action=argparse.BooleanOptionalAction, default=None,
+                   help="also run single-view and pose-level fusion (default from config: on)")
+    v.add_argument("--oracle-only", action="store_true", help="only the ground-truth oracle (no network needed)")
+    _common(v)
+    v.set_defaults(func=cmd_validate)
+
+    d = sub.add_parser(
+        "demo",
+        help="end to end on an embedded part: generate, train, export, validate with baselines",
+        description="configs/demo.yaml by default. Resumable: re-running continues where it stopped.",
+    )
+    d.add_argument("--out", default="out/demo", metavar="DIR", help="DIR/data, DIR/run, DIR/report")
+    _common(d)
+    d.set_defaults(func=cmd_demo, config_default="configs/demo.yaml")
+
+    k = sub.add_parser(
+        "check",
+        help="validate a BOP dataset folder: its files readable and consistent with each other",
+        description="Read every JSON file, depth map and mask of a dataset and check that they agree.",
+    )
+    k.add_argument("dataset", metavar="DIR")
+    _common(k)
+    k.set_defaults(func=cmd_check)
+
+    from binsight.cli.commands import register as register_trainer
+
+    register_trainer(sub, _common)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    func: Callable[[argparse.Namespace], int] = args.func
+    if getattr(args, "config", None) is None and getattr(args, "config_default", None):
+        default = Path(__file__).resolve().parents[2] / args.config_default
+        args.config = str(default) if default.is_file() else None
+    try:
+        return func(args)
+    except BinsightError as e:
+        print(f"binsight {args.command}: error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"binsight {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

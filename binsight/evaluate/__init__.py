@@ -1,0 +1,1 @@
+"""Scoring estimates against the ground truth, and the oracle's detections."""

@@ -1,0 +1,1 @@
+"""ONNX export of a run and the onnxruntime predictor over views."""

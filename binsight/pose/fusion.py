@@ -1,0 +1,163 @@
+"""The pose estimators compared by validation, all on the same detections and the same geometry:
+
+- multi_view ("ours"): keypoint-level fusion over all views (rust_core.estimate_poses);
+- single_view: the same call with one view at a time;
+- pose_fusion: single-view poses moved to the world frame, clustered, best score kept (CosyPose-like
+  with known cameras);
+- depth_refined: the last step of each, every pose polished against the depth of the views it uses,
+  and the estimates it brings onto one part merged.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+import rust_core
+from binsight.config.validate import DepthRefineConfig, FusionConfig
+
+
+@dataclass
+class Estimate:
+    R: np.ndarray  # model -> world
+    t: np.ndarray
+    confidence: float
+    uncertainty: float
+    rmse: float
+    inlier_fraction: float
+    views: list[int]  # the views whose detections produced it
+    # Those detections: indices into the detection list of the call that produced it.
+    detections: list[int] = field(default_factory=list)
+    # The depth refinement's support of the pose (rust_core.refine_depth, with its search on); None before it.
+    support: float | None = None
+
+
+def fusion_params(f: FusionConfig) -> dict:
+    return {
+        "assoc_radius": f.assoc_radius_mm,
+        "iterations": f.ransac_iterations,
+        "top_k": f.top_k,
+        "seed": f.seed,
+        "views": f.views,
+        "cloud_keep_fraction": f.cloud_keep_fraction,
+        "max_corr_dist": f.icp_max_corr_dist_mm,
+        "max_points": f.icp_max_points,
+        "coarse_points": f.icp_coarse_points,
+        "w_kp": f.w_kp,
+        "w_rmse": f.w_rmse,
+        "w_outlier": f.w_outlier,
+    }
+
+
+def multi_view(cameras: list[dict], detections: list[dict], keypoints: np.ndarray, model: rust_core.ModelIndex,
+               symmetries, params: dict) -> list[Estimate]:
+    if not detections:
+        return []
+    out = rust_core.estimate_poses(cameras, detections, keypoints, model, symmetries, **params)
+    return [
+        Estimate(
+            R=np.asarray(o["R"]), t=np.asarray(o["t"]), confidence=float(o["confidence"]),
+            uncertainty=float(o["uncertainty"]), rmse=float(o["rmse"]), inlier_fraction=float(o["inlier_fraction"]),
+            views=sorted({int(detections[i]["view"]) for i in o["detections"]}),
+            detections=[int(i) for i in o["detections"]],
+        )
+        for o in out
+    ]
+
+
+def single_view(cameras: list[dict], detections: list[dict], keypoints, model, symmetries, params
+                ) -> dict[int, list[Estimate]]:
+    """Each view alone: its candidates, its heatmaps, its cloud."""
+    per_view: dict[int, list[Estimate]] = {}
+    for v, cam in enumerate(cameras):
+        dets = [{**d, "view": 0} for d in detections if d["view"] == v]
+        est = multi_view([cam], dets, keypoints, model, symmetries, params)
+        for e in est:
+            e.views = [v]
+        per_view[v] = est
+    return per_view
+
+
+def pose_fusion(per_view: dict[int, list[Estimate]], diameter: float, radius_fraction: float) -> list[Estimate]:
+    """Greedy clustering of world-frame single-view poses by position, best score first; each cluster
+    keeps its best-scored pose and records how many views supported it."""
+    pool = sorted((e for est in per_view.values() for e in est), key=lambda e: -e.confidence)
+    radius = radius_fraction * diameter
+    clusters: list[Estimate] = []
+    for e in pool:
+        for c in clusters:
+            if np.linalg.norm(e.t - c.t) < radius:
+                c.views = sorted(set(c.views) | set(e.views))
+                break
+        else:
+            clusters.append(Estimate(e.R, e.t, e.confidence, e.uncertainty, e.rmse, e.inlier_fraction, list(e.views)))
+    return clusters
+
+
+def depth_refine_params(cfg: DepthRefineConfig) -> dict:
+    """rust_core.refine_depth's keyword arguments from `validate.depth_refine` (all but `enabled` and
+    `duplicate_radius_fraction`, which depth_refined reads itself)."""
+    return {"iterations": cfg.iterations, "tau_start": cfg.tau_start_mm, "tau_end": cfg.tau_end_mm,
+            "shrink": cfg.shrink, "kernel_scale": cfg.kernel_scale, "min_pixels": cfg.min_pixels,
+            "edge_weight": cfg.edge_weight, "edge_reach_px": cfg.edge_reach_px,
+            "edge_kernel_px": cfg.edge_kernel_px, "edge_min_gradient": cfg.edge_min_gradient,
+            "edge_occlusion_mm": cfg.edge_occlusion_mm, "edge_sigma_px": cfg.edge_sigma_px,
+            "keep_last_supported": cfg.keep_last_supported, "search_steps": cfg.search_steps,
+            "search_step_deg": cfg.search_step_deg,
+            "search_shift_mm": list(cfg.search_shift_mm), "search_refine_each": cfg.search_refine_each,
+            "search_below_pixels": cfg.search_below_pixels, "search_rounds": cfg.search_rounds,
+            "search_margin": cfg.search_margin, "search_margin_fraction": cfg.search_margin_fraction,
+            "search_iterations": cfg.search_iterations, "search_outline_weight": cfg.search_outline_weight,
+            "search_outline_focal_px": cfg.search_outline_focal_px, "search_finalists": cfg.search_finalists,
+            "search_crease_weight": cfg.search_crease_weight, "search_crease_deg": cfg.search_crease_deg,
+            "crease_weight": cfg.crease_weight, "crease_focal_px": cfg.crease_focal_px,
+            "crease_clear_px": cfg.crease_clear_px}
+
+
+def refine_views(cameras: list[dict], depths: list[np.ndarray], grays: list[np.ndarray] | None) -> list[dict]:
+    """rust_core.refine_depth's views: camera, depth and (for the silhouette term) the grey image."""
+    grays = [None] * len(cameras) if grays is None else grays
+    return [{**cam, "depth": d, "gray": g} for cam, d, g in zip(cameras, depths, grays, strict=True)]
+
+
+def depth_refined(estimates: list[Estimate], cameras: list[dict], depths: list[np.ndarray],
+                  grays: list[np.ndarray] | None, mesh_vertices: np.ndarray, mesh_faces: np.ndarray,
+                  cfg: DepthRefineConfig, diameter: float = 0.0) -> list[Estimate]:
+    """Each pose refined against the sensor depth of `cameras` and the edges of their grey images
+    (rust_core.refine_depth; None: depth only); a pose the refinement cannot use (too few agreeing
+    pixels) stays. Confidences are the method's own. Estimates the refinement brings within
+    `depth_refine.duplicate_radius_fraction` x `diameter` of one another are then merged
+    (merge_duplicates; diameter 0 = never)."""
+    if not cfg.enabled or not estimates:
+        return estimates
+    views = refine_views(cameras, depths, grays)
+    out = rust_core.refine_depth(views, mesh_vertices, mesh_faces, [(e.R, e.t) for e in estimates],
+                                 **depth_refine_params(cfg))
+    refined = [replace(e, R=np.asarray(r["R"]), t=np.asarray(r["t"]), support=r["support"]) if r["success"] else e
+               for e, r in zip(estimates, out, strict=True)]
+    return merge_duplicates(refined, cfg.duplicate_radius_fraction * diameter)
+
+
+def merge_duplicates(estimates: list[Estimate], radius: float) -> list[Estimate]:
+    """Estimates whose positions lie within `radius` of one another are one part: the pose best
+    supported by the refinement stays (unsupported last, then the more confident), with the highest
+    confidence among them and all their views. In the input order of the poses kept; radius 0 = all."""
+    if radius <= 0 or len(estimates) < 2:
+        return estimates
+    rank = sorted(range(len(estimates)), key=lambda i: (estimates[i].support is None,
+                                                         -(estimates[i].support or 0.0), -estimates[i].confidence))
+    groups: dict[int, list[int]] = {}  # kept estimate (best ranked first) -> the estimates it stands for
+    for i in rank:
+        k = next((k for k in groups if np.linalg.norm(estimates[i].t - estimates[k].t) < radius), i)
+        groups.setdefault(k, []).append(i)
+    out = []
+    for k in sorted(groups):
+        group = [estimates[i] for i in groups[k]]
+        if len(group) == 1:
+            out.append(estimates[k])
+            continue
+        out.append(replace(estimates[k], confidence=max(e.confidence for e in group),
+                           views=sorted({v for e in group for v in e.views}),
+                           detections=sorted({d for e in group for d in e.detections})))
+    return out

@@ -1,0 +1,1 @@
+"""The validation report: tables, contact sheets and curves in REPORT/index.html."""

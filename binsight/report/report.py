@@ -1,0 +1,180 @@
+"""The validation report: REPORT/index.html with its PNG figures (matplotlib, Agg)."""
+
+from __future__ import annotations
+
+import html
+from pathlib import Path
+
+import cv2
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+import numpy as np
+
+import rust_core
+from binsight.cad.rest import RESTS
+from binsight.evaluate.scoring import Tally
+from binsight.io import atomic
+from binsight.io.bop_scene import load_scene
+
+COLOURS = {"green": (0, 200, 0), "yellow": (255, 200, 0), "red": (230, 0, 0), "ignored": (150, 150, 150)}
+LABELS = {"single_view": "single-view", "pose_fusion": "pose fusion", "ours": "ours (multi-view)", "oracle": "oracle"}
+
+
+def _save(fig, path: Path) -> str:
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return path.name
+
+
+def pr_figure(summary: dict, out: Path) -> str:
+    fig, ax = plt.subplots(figsize=(5, 4))
+    for m, s in summary["methods"].items():
+        if "pr" in s:
+            ax.plot(s["pr"]["recall"], s["pr"]["precision"], label=f"{LABELS[m]} (AP {s['average_precision']:.2f})")
+    ax.set_xlabel("recall")
+    ax.set_ylabel("precision")
+    ax.set_xlim(0, 1)
+    ax.set_ylim(0, 1.05)
+    ax.legend(fontsize=8)
+    ax.set_title("precision-recall (confidence threshold)")
+    return _save(fig, out / "precision_recall.png")
+
+
+def uncertainty_figure(tallies: dict[str, Tally], out: Path) -> str:
+    methods = [m for m in ("ours", "oracle") if m in tallies]
+    fig, axes = plt.subplots(1, len(methods), figsize=(5 * len(methods), 3.5), squeeze=False)
+    for ax, m in zip(axes[0], methods, strict=True):
+        u = tallies[m].uncertainty
+        allu = [x for v in u.values() for x in v]
+        bins = np.linspace(min(allu, default=0), max(allu, default=1) + 1e-9, 25)
+        for kind in ("green", "yellow", "red"):
+            if u[kind]:
+                ax.hist(u[kind], bins=bins, alpha=0.6, color=np.array(COLOURS[kind]) / 255, label=kind)
+        ax.set_xlabel("keypoint uncertainty (mean -log p per keypoint and view)")
+        ax.set_ylabel("objects")
+        ax.set_title(f"{LABELS[m]}: uncertainty by outcome")
+        ax.legend(fontsize=8)
+    return _save(fig, out / "uncertainty_histogram.png")
+
+
+def views_figure(summary: dict, out: Path) -> str | None:
+    curve = summary["views_curve"]
+    if not curve:
+        return None
+    fig, ax = plt.subplots(figsize=(5, 3.5))
+    xs = [int(k) for k in curve]
+    ax.plot(xs, [100 * curve[k] for k in curve], "o-")
+    ax.set_xscale("log", base=2)
+    ax.set_xticks(xs, [str(x) for x in xs])
+    ax.set_xlabel("views")
+    ax.set_ylabel("correct-detection rate (%)")
+    ax.set_ylim(0, 100)
+    ax.set_title("ours: accuracy against the number of views")
+    return _save(fig, out / "views_curve.png")
+
+
+def time_figure(summary: dict, out: Path) -> str:
+    secs = {k: v for k, v in summary["seconds"].items() if v > 0}
+    fig, ax = plt.subplots(figsize=(5, 3))
+    ax.barh(list(secs), list(secs.values()))
+    ax.set_xlabel(f"seconds over {summary['scenes']} scenes")
+    ax.set_title("time per stage")
+    return _save(fig, out / "time_per_stage.png")
+
+
+def contact_sheet(scene_dir: Path, n_views: int, estimates, outcomes, obj, path: Path) -> str:
+    scene = load_scene(scene_dir, n_views)
+    tiles = []
+    verts, faces = np.asarray(obj.mesh.vertices), np.asarray(obj.mesh.faces)
+    for v, view in enumerate(scene.views):
+        img = cv2.cvtColor(scene.rgb(v), cv2.COLOR_RGB2BGR)
+        for e, kind in zip(estimates, outcomes, strict=True):
+            R = view.R_w2c @ e.R
+            t = view.R_w2c @ e.t + view.t_w2c
+            ras = rust_core.rasterize([(verts @ R.T + t, faces)], view.K, scene.width, scene.height)
+            m = (ras["index"] >= 0).astype(np.uint8)
+            contours, _ = cv2.findContours(m, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+            r, g, b = COLOURS[kind]
+            cv2.drawContours(img, contours, -1, (b, g, r), 2)
+        scale = 320 / img.shape[1]
+        tiles.append(cv2.resize(img, (320, round(img.shape[0] * scale)), interpolation=cv2.INTER_AREA))
+    cols = 4
+    rows = [np.hstack(tiles[i : i + cols] + [np.zeros_like(tiles[0])] * (cols - len(tiles[i : i + cols])))
+            for i in range(0, len(tiles), cols)]
+    ok, buf = cv2.imencode(".png", np.vstack(rows))
+    if ok:
+        atomic.write_bytes(path, buf.tobytes())
+    return path.name
+
+
+def write_report(out: Path, summary: dict, tallies, scenes, data: Path, split: str, n_views: int, obj,
+                 n_sheets: int) -> Path:
+    figs = [pr_figure(summary, out), uncertainty_figure(tallies, out), time_figure(summary, out)]
+    vf = views_figure(summary, out)
+    if vf:
+        figs.insert(2, vf)
+    sheets = []
+    method = "ours" if scenes and "ours" in scenes[0].estimates else "oracle"
+    for sc in scenes[:n_sheets]:
+        name = f"scene_{sc.scene_id:06d}_{method}.png"
+        sheets.append(contact_sheet(data / split / f"{sc.scene_id:06d}", n_views, sc.estimates.get(method, []),
+                                    sc.outcomes.get(method, []), obj, out / name))
+    ms = list(summary["methods"])
+
+    def cell(m, f):
+        return f"<td>{f(summary['methods'][m])}</td>"
+
+    def err(e):
+        return "-" if e is None else f"({e[0]:.2f} mm, {e[1]:.2f}&deg;)"
+
+    rows = [
+        "<tr><th>correct-detection rate</th>" + "".join(
+            cell(m, lambda s: f"<b>{100 * s['correct_detection_rate']:.1f}%</b>") for m in ms) + "</tr>",
+        *("<tr><th>" + k + "</th>" + "".join(
+            cell(m, lambda s, k=k: f"{100 * s['share'][k]:.1f}% {err(s['mean_error'][k])}") for m in ms) + "</tr>"
+          for k in ("green", "yellow", "red")),
+        "<tr><th>median error, green</th>" + "".join(
+            cell(m, lambda s: err(s["median_error"]["green"])) for m in ms) + "</tr>",
+        "<tr><th>average precision</th>" + "".join(cell(m, lambda s: f"{s['average_precision']:.3f}") for m in ms)
+        + "</tr>",
+        "<tr><th>precision at recall</th>" + "".join(cell(m, lambda s: ", ".join(
+            f"{r}: {'-' if p is None else f'{p:.2f}'}" for r, p in s.get("precision_at_recall", {}).items()))
+            for m in ms) + "</tr>",
+        "<tr><th>ground truths</th>" + "".join(cell(m, lambda s: str(s["n_gt"])) for m in ms) + "</tr>",
+    ]
+    rest_rows = [
+        f"<tr><th>{r}</th>" + "".join(
+            "<td>-</td>" if (c := summary["methods"][m].get("by_rest", {}).get(r)) is None else
+            f"<td>{100 * c['correct_detection_rate']:.1f}% of {c['n_gt']} {err(c['mean_error'])}</td>" for m in ms)
+        + "</tr>"
+        for r in RESTS if any(r in summary["methods"][m].get("by_rest", {}) for m in ms)]
+    rest_html = "" if not rest_rows else (
+        "<h2>By how the part lies</h2><p>Which principal axis points most nearly up: the thickness (flat), the "
+        "middle axis (on edge) or the longest (on end). A part on edge shows the stereo sensor steep faces "
+        "whose depth is mostly the projector's pattern mirrored. Correct-detection rate of the evaluated "
+        "objects (single-view: of the views that see them), and the mean error of the correct ones.</p>"
+        f"<table><tr><th></th>{''.join(f'<th>{LABELS[m]}</th>' for m in ms)}</tr>{''.join(rest_rows)}</table>")
+    body = f"""<!doctype html><html><head><meta charset="utf-8"><title>binsight validation</title>
+<style>body{{font-family:sans-serif;margin:2em}}table{{border-collapse:collapse}}td,th{{border:1px solid #ccc;
+padding:4px 8px;text-align:left}}img{{max-width:100%}}</style></head><body>
+<h1>binsight validation: object {summary['obj_id']}</h1>
+<p>{summary['scenes']} {html.escape(split)} scenes, views per scene: {summary['views']}, {summary['evaluated_objects']}
+evaluated objects (visible &ge; the threshold in most views). Error: {summary['error'].upper()}; correct below 0.1 x
+diameter ({summary['diameter_mm']:.1f} mm). Single-view is scored per view on the objects that view sees.
+Depth: {"the renderer's exact depth (validate.depth: ideal)" if summary['depth'] == 'ideal' else 'the sensor'}; every
+method {'ends with' if summary['depth_refine'] else 'without'} the depth refinement.</p>
+<table><tr><th></th>{''.join(f'<th>{LABELS[m]}</th>' for m in ms)}</tr>{''.join(rows)}</table>
+<p>green: correct; yellow: closest estimate within the coarse threshold; red: wrong or missed. Errors are the mean
+translation and rotation errors (symmetry-aware) of each class; each evaluated object's outcome and errors, per
+method: <a href="objects.csv">objects.csv</a>.</p>
+{rest_html}
+{''.join(f'<p><img src="{f}"></p>' for f in figs)}
+<h2>Scenes ({method}; outline colour = outcome)</h2>
+{''.join(f'<p>{s}<br><img src="{s}"></p>' for s in sheets)}
+</body></html>"""
+    path = out / "index.html"
+    atomic.write_text(path, body)
+    return path

@@ -1,0 +1,1 @@
+"""Simulated active stereo: the IR pair matched into sensor depth."""

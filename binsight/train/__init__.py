@@ -1,0 +1,1 @@
+"""Training the detector and the keypoint network on a BOP dataset, on CPU."""

@@ -1,0 +1,1 @@
+"""binsight validate: predict, estimate poses by every method, score and report."""

@@ -1,0 +1,354 @@
+"""`binsight validate`: the whole pipeline on BOP test scenes, with the paper's baselines side by side.
+
+detector -> crops -> keypoint network (onnxruntime) -> rust_core association and fusion -> RANSAC ->
+filtered ICP -> confidence; then ours' second pass (binsight/pose/recrop.py): crops around each estimate in
+the views its group missed, fused again. Single-view, pose-level fusion and the oracle run on the same
+scenes and detections (the oracle on its own ground-truth detections).
+Writes REPORT/results_ours.csv (BOP), REPORT/summary.json, REPORT/objects.csv (each method's outcome and
+errors per evaluated object) and REPORT/index.html with its figures.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import trimesh
+from tqdm import tqdm
+
+import rust_core
+from binsight.cad.model_points import eval_points
+from binsight.cad.rest import RESTS, principal_axes, rests
+from binsight.cad.twins import near_symmetry_twins
+from binsight.config.schema import Config
+from binsight.evaluate.oracle import oracle_detections
+from binsight.evaluate.scoring import Tally, objects_csv, score_scene
+from binsight.io import atomic
+from binsight.io import bop as bop_io
+from binsight.io.bop_scene import IDEAL_DEPTH_MISSING, load_scene, scene_dirs
+from binsight.io.errors import BinsightError
+from binsight.pose.fusion import (
+    Estimate,
+    depth_refined,
+    fusion_params,
+    multi_view,
+    pose_fusion,
+    single_view,
+)
+from binsight.pose.recrop import Surface, recrop_boxes, refine, suppress_duplicates
+
+METHODS = ("single_view", "pose_fusion", "ours", "oracle")
+
+
+@dataclass
+class ObjectModel:
+    obj_id: int
+    diameter: float
+    keypoints: np.ndarray
+    points: np.ndarray  # evenly spread over the surface, for ADD and the principal axes (binsight/cad/model_points.py)
+    index: rust_core.ModelIndex  # dense samples with normals, for ICP
+    symmetries: dict | None
+    error_type: str
+    mesh: trimesh.Trimesh
+
+
+def load_object(data: Path, obj_id: int, keypoints: np.ndarray | None, error_pref: str) -> ObjectModel:
+    info = bop_io.read_models_info(data / "models" / "models_info.json")
+    if obj_id not in info:
+        raise BinsightError(f"object {obj_id} not in models_info.json", file=data / "models" / "models_info.json")
+    ply = data / "models" / f"obj_{obj_id:06d}.ply"
+    if not ply.is_file():
+        raise BinsightError("model file missing", file=ply)
+    mesh = trimesh.load(ply, process=False)
+    if keypoints is None:
+        kp_path = data / "models" / f"obj_{obj_id:06d}_keypoints.json"
+        keypoints = np.asarray(json.loads(kp_path.read_text())["keypoints"])
+    pts, fi = trimesh.sample.sample_surface_even(mesh, 20_000, seed=0)
+    normals = mesh.face_normals[fi]
+    e = info[obj_id]
+    sym = None
+    if e["symmetries_discrete"] or e["symmetries_continuous"]:
+        sym = {
+            "symmetries_discrete": [m.reshape(-1).tolist() for m in e["symmetries_discrete"]],
+            "symmetries_continuous": [{"axis": s["axis"].tolist(), "offset": s["offset"].tolist()}
+                                      for s in e["symmetries_continuous"]],
+        }
+    error_type = error_pref if error_pref != "auto" else ("adi" if sym else "add")
+    return ObjectModel(obj_id, e["diameter"], np.asarray(keypoints, float), eval_points(data, obj_id, mesh),
+                       rust_core.ModelIndex(pts, normals), sym, error_type, mesh)
+
+
+def subsample(det: dict, max_pixels: int, rng: np.random.Generator) -> dict:
+    """A deterministic subset of a detection's voting pixels (all of each kept pixel's votes)."""
+    pix = np.asarray(det["pixels"])
+    uniq = np.unique(pix)
+    if len(uniq) <= max_pixels:
+        return det
+    keep = np.isin(pix, np.sort(rng.choice(uniq, max_pixels, replace=False)))
+    return {**det, **{k: np.asarray(det[k])[keep] for k in ("candidates", "kp_index", "pixels", "points")}}
+
+
+def network_detections(pred: dict, v: int, max_pixels: int, rng: np.random.Generator) -> list[dict]:
+    out = []
+    for d in pred["detections"]:
+        c = d["candidates"]
+        if len(c["kp"]) == 0:
+            continue
+        crop = d["crop"]
+        det = {
+            "view": v,
+            "score": float(d["score"]),
+            "box": d["box"],
+            "heatmaps": d["heatmaps"],
+            "crop": (crop["x0"], crop["y0"], crop["sx"], crop["sy"]),
+            "candidates": c["p"],
+            "kp_index": c["kp"],
+            "pixels": c["pixel"],
+            "points": c["src"],
+        }
+        out.append(subsample(det, max_pixels, rng))
+    return out
+
+
+@dataclass
+class SceneOutcome:
+    scene_id: int
+    estimates: dict[str, list[Estimate]]
+    outcomes: dict[str, list[str]]
+    seconds: dict[str, float] = field(default_factory=dict)
+
+
+def _views_curve(cfg_curve: list[int], n: int) -> list[int]:
+    return sorted({v for v in cfg_curve if v <= n} | {n})
+
+
+def validate(cfg: Config, data: str | Path, run: str | Path | None, out: str | Path, split: str | None = None,
+             views: int | None = None, baselines: bool | None = None, oracle_only: bool = False, log=print) -> dict:
+    vc = cfg.validation
+    data, out = Path(data), Path(out)
+    split = split or vc.split
+    n_views = vc.views if views is None else views
+    baselines = vc.baselines if baselines is None else baselines
+    predictor = None
+    keypoints = None
+    obj_id = 1
+    if not oracle_only:
+        from binsight.infer.predictor import Predictor
+
+        if run is None:
+            raise BinsightError("--run is required unless --oracle-only", field="--run")
+        predictor = Predictor(run, threads=vc.threads, det_threshold=vc.det_threshold)
+        obj_id = int(predictor.card["obj_id"])
+        keypoints = np.asarray(predictor.card["keypoints_mm"], float)
+    obj = load_object(data, obj_id, keypoints, vc.error)
+    dirs = scene_dirs(data, split, vc.max_scenes)
+    if vc.depth == "ideal":
+        for sd in dirs:
+            if not (sd / "depth_gt").is_dir():
+                raise BinsightError(IDEAL_DEPTH_MISSING, file=sd / "depth_gt")
+    out.mkdir(parents=True, exist_ok=True)
+    params = fusion_params(vc.fusion)
+    surface = Surface.of(obj.mesh, vc.recrop.surface_points)
+    axes = principal_axes(obj.points)
+    twins = near_symmetry_twins(obj.mesh, obj.diameter, vc.fusion.twin_max_fraction)
+    if len(twins):
+        params["twins"] = twins
+        log(f"near-symmetry twins: {len(twins)} (180-degree turns within {vc.fusion.twin_max_fraction} x diameter)")
+    methods = [m for m in METHODS if (m == "ours" and not oracle_only) or m == "oracle"
+               or (baselines and not oracle_only and m in ("single_view", "pose_fusion"))]
+    tallies = {m: Tally() for m in methods}
+    curve: dict[int, Tally] = {}
+    stage = {k: 0.0 for k in ("inference", "ours", "single_view", "pose_fusion", "oracle", "evaluation")}
+    rows: list[dict] = []
+    scenes: list[SceneOutcome] = []
+    n_objects = 0
+    for sd in tqdm(dirs, desc=f"validate {split}", unit="scene"):
+        scene = load_scene(sd, n_views, ideal_depth=vc.depth == "ideal")
+        cams = scene.cameras()
+        V = len(scene.views)
+        evaluated = scene.evaluated(obj_id, vc.min_visib_fract)
+        n_objects += int(evaluated.sum())
+        gt_sel = scene.obj_ids == obj_id
+        R_gt, t_gt = scene.R_m2w[gt_sel], scene.t_m2w[gt_sel]
+        ev_sel = evaluated[gt_sel]
+        gt_places = np.nonzero(gt_sel)[0]
+        rest = rests(R_gt, axes)
+        rng = np.random.default_rng([vc.fusion.seed, scene.scene_id])
+        est: dict[str, list[Estimate]] = {}
+        outc: dict[str, list[str]] = {}
+        secs: dict[str, float] = {}
+        dets: list[dict] = []
+        if predictor is not None:
+            t0 = time.time()
+            for v, view in enumerate(scene.views):
+                pred = predictor.predict(scene.rgb(v), scene.depth_mm(v), view.K, view.R_w2c, view.t_w2c)
+                dets += network_detections(pred, v, vc.fusion.max_pixels_per_detection, rng)
+            secs["inference"] = time.time() - t0
+            t0 = time.time()
+            est["ours"] = _ours(predictor, scene, V, dets, obj, surface, params, vc)
+            secs["ours"] = time.time() - t0
+            for n in _views_curve(vc.views_curve, V):
+                e = est["ours"] if n == V else _ours(predictor, scene, n, dets, obj, surface, params, vc)
+                seen = (scene.visib[:n] >= vc.min_visib_fract).sum(axis=0)
+                ev_n = ((scene.obj_ids == obj_id) & (seen * 2 > n))[gt_sel]
+                score_scene(curve.setdefault(n, Tally()), _confident(e, vc.min_confidence), R_gt, t_gt, ev_n,
+                            obj.points, obj.diameter, obj.symmetries, obj.error_type, vc.correct_fraction,
+                            vc.coarse_fraction)
+        if "single_view" in methods:
+            t0 = time.time()
+            per_view = single_view(cams, dets, obj.keypoints, obj.index, obj.symmetries, params)
+            per_view = {v: _refined(e, scene, [v], obj, vc) for v, e in per_view.items()}
+            secs["single_view"] = time.time() - t0
+            t0 = time.time()
+            est["pose_fusion"] = _refined(pose_fusion(per_view, obj.diameter, vc.pose_fusion_radius_fraction),
+                                          scene, range(V), obj, vc)
+            secs["pose_fusion"] = time.time() - t0 + secs["single_view"]
+            # Single view is scored per view: the objects that view sees well.
+            for v in range(V):
+                ev_v = (scene.visib[v] >= vc.min_visib_fract)[gt_sel]
+                score_scene(tallies["single_view"], _confident(per_view[v], vc.min_confidence), R_gt, t_gt, ev_v,
+                            obj.points, obj.diameter, obj.symmetries, obj.error_type, vc.correct_fraction,
+                            vc.coarse_fraction, {"scene_id": scene.scene_id, "im_id": scene.views[v].im_id},
+                            gt_places, rest)
+        if "oracle" in methods:
+            t0 = time.time()
+            odets = []
+            for v in range(V):
+                odets += oracle_detections(scene, v, obj.keypoints, obj_id, vc.oracle,
+                                           vc.fusion.max_pixels_per_detection, vc.fusion.seed)
+            est["oracle"] = _refined(multi_view(cams, odets, obj.keypoints, obj.index, obj.symmetries, params),
+                                     scene, range(V), obj, vc)
+            secs["oracle"] = time.time() - t0
+        t0 = time.time()
+        for m in ("ours", "pose_fusion", "oracle"):
+            if m in est:
+                outc[m] = score_scene(tallies[m], _confident(est[m], vc.min_confidence), R_gt, t_gt, ev_sel,
+                                      obj.points, obj.diameter, obj.symmetries, obj.error_type, vc.correct_fraction,
+                                      vc.coarse_fraction, {"scene_id": scene.scene_id}, gt_places, rest)
+        secs["evaluation"] = time.time() - t0
+        for k, s in secs.items():
+            stage[k] = stage.get(k, 0.0) + s
+        for e in est.get("ours", []):
+            for view in scene.views:
+                R = view.R_w2c @ e.R
+                t = view.R_w2c @ e.t + view.t_w2c
+                took = secs.get("inference", 0.0) + secs.get("ours", 0.0)
+                rows.append({"scene_id": scene.scene_id, "im_id": view.im_id, "obj_id": obj_id,
+                             "score": e.confidence, "R": R, "t": t, "time": took})
+        scenes.append(SceneOutcome(scene.scene_id, est, outc, secs))
+    if not oracle_only:
+        bop_io.write_results_csv(out / "results_ours.csv", rows)
+    summary = {
+        "obj_id": obj_id,
+        "diameter_mm": obj.diameter,
+        "error": obj.error_type,
+        "split": split,
+        "scenes": len(dirs),
+        "views": n_views or "all",
+        "depth": vc.depth,
+        "depth_refine": vc.depth_refine.enabled,
+        "evaluated_objects": n_objects,
+        "methods": {m: tallies[m].summary() for m in methods},
+        "views_curve": {str(n): t.summary()["correct_detection_rate"] for n, t in sorted(curve.items())},
+        "seconds": stage,
+    }
+    atomic.write_json(out / "summary.json", summary)
+    atomic.write_text(out / "objects.csv", objects_csv(tallies))
+    from binsight.report.report import write_report
+
+    write_report(out, summary, tallies, scenes, data, split, n_views, obj, vc.report_scenes)
+    log(format_table(summary))
+    log(f"report: {out / 'index.html'}")
+    return summary
+
+
+def _ours(predictor, scene, n: int, dets: list[dict], obj: ObjectModel, surface: Surface, params: dict,
+          vc) -> list[Estimate]:
+    """Ours on the scene's first n views: keypoint-level fusion, then (if enabled) the re-crop pass and
+    the depth refinement."""
+    cams = scene.cameras()[:n]
+    sub = [d for d in dets if d["view"] < n]
+    est = multi_view(cams, sub, obj.keypoints, obj.index, obj.symmetries, params)
+    rc = vc.recrop
+    if rc.enabled and est:
+        est = _recropped(predictor, scene, n, cams, sub, est, obj, surface, params, vc)
+    return _refined(est, scene, range(n), obj, vc)
+
+
+def _refined(est: list[Estimate], scene, views, obj: ObjectModel, vc) -> list[Estimate]:
+    """The methods' last step: depth refinement on the views the method used."""
+    dr = vc.depth_refine
+    views = list(views)
+    grays = [scene.gray(v) for v in views] if dr.enabled and dr.edge_weight > 0 and est else None
+    return depth_refined(est, [scene.cameras()[v] for v in views], [scene.depth_mm(v) for v in views], grays,
+                         obj.mesh.vertices, obj.mesh.faces, vc.depth_refine, obj.diameter)
+
+
+def _recropped(predictor, scene, n: int, cams: list[dict], sub: list[dict], est: list[Estimate], obj: ObjectModel,
+               surface: Surface, params: dict, vc) -> list[Estimate]:
+    """The second pass: re-crops where the group has no detection, fused again; duplicates dropped."""
+    rc = vc.recrop
+    boxes = recrop_boxes(est, scene.views[:n], scene.depth_mm, surface, rc, obj.diameter)
+    rng = np.random.default_rng([vc.fusion.seed, scene.scene_id, n])
+    recrops: dict[int, list[dict]] = {}
+    for v, owned in sorted(boxes.items()):
+        view = scene.views[v]
+        pred = predictor.predict(scene.rgb(v), scene.depth_mm(v), view.K, view.R_w2c, view.t_w2c,
+                                 boxes=np.array([b for _, b in owned]))
+        # network_detections drops crops that cast no votes, so the estimate travels with each crop.
+        for (i, _), d in zip(owned, pred["detections"], strict=True):
+            for nd in network_detections({"detections": [d]}, v, vc.fusion.max_pixels_per_detection, rng):
+                recrops.setdefault(i, []).append(nd)
+    est = refine(cams, sub, est, recrops, obj.keypoints, obj.index, obj.symmetries, params)
+    return suppress_duplicates(est, rc.duplicate_radius_fraction * obj.diameter)
+
+
+def _confident(est: list[Estimate], min_conf: float) -> list[Estimate]:
+    return [e for e in est if e.confidence >= min_conf]
+
+
+LABELS = {"single_view": "single-view", "pose_fusion": "pose fusion", "ours": "ours (multi-view)", "oracle": "oracle"}
+
+
+def format_table(summary: dict) -> str:
+    """The paper's Table II layout: one row per object, one column per method."""
+    ms = [m for m in METHODS if m in summary["methods"]]
+    head = f"{'object':<13}" + "".join(f"{LABELS[m]:>20}" for m in ms)
+    line = f"obj {summary['obj_id']:<9}" + "".join(
+        f"{100 * summary['methods'][m]['correct_detection_rate']:>19.1f}%" for m in ms)
+    def err(m: str, key: str) -> str:
+        e = summary["methods"][m][key]["green"]
+        return f"{f'({e[0]:.2f}, {e[1]:.2f})' if e else '-':>20}"
+
+    err_line = f"{'mm, deg':<13}" + "".join(err(m, "mean_error") for m in ms)
+    err_line += f"\n{'median':<13}" + "".join(err(m, "median_error") for m in ms)
+    ap = f"{'AP':<13}" + "".join(f"{summary['methods'][m]['average_precision']:>20.3f}" for m in ms)
+    return (f"correct-detection rate (< {summary['error'].upper()} 0.1 d), {summary['evaluated_objects']} objects "
+            f"in {summary['scenes']} scenes\n{head}\n{line}\n{err_line}\n{ap}{rest_table(summary, ms)}")
+
+
+def rest_table(summary: dict, ms: list[str]) -> str:
+    """Rate and the correct ones' mean (mm, deg) by how the parts lie (binsight/cad/rest.py)."""
+    lines = []
+    for r in RESTS:
+        cells = {m: summary["methods"][m].get("by_rest", {}).get(r) for m in ms}
+        if not any(cells.values()):
+            continue
+        # the row's object count: any multi-view method's (single-view counts views)
+        n = next((c["n_gt"] for m, c in cells.items() if c and m != "single_view"), None)
+
+        def cell(c: dict | None) -> str:
+            if c is None:
+                return f"{'-':>20}"
+            e = c["mean_error"]
+            txt = f"{100 * c['correct_detection_rate']:.1f}%" + (f" ({e[0]:.2f}, {e[1]:.2f})" if e else "")
+            return f"{txt:>20}"
+
+        label = r if n is None else f"{r}, {n}"
+        lines.append(f"{label:<13}" + "".join(cell(cells[m]) for m in ms))
+    if not lines:
+        return ""
+    return "\nby how the part lies (rate; mean mm, deg of the correct):\n" + "\n".join(lines)

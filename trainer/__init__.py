@@ -1,1 +1,0 @@
-"""binsight trainer: datasets, networks, training, ONNX export and inference, validation."""
