@@ -1,6 +1,6 @@
 """Generator cost at a preset: CPU- and wall-seconds per view by stage, and memory over a long run.
 
-    .venv/bin/python bench/bench_generate.py [--scenes 30] [--config configs/default.yaml] [--set k=v ...]
+    .venv/bin/python bench/bench_generate.py [--scenes 30] [--config configs/bench_paper.yaml] [--set k=v ...]
 
 Goals (issue 3): all outputs of a view <= 10 CPU-s; RSS growth over 30 scenes <= 10%.
 """

@@ -2,8 +2,7 @@
 # 20 minutes. Images are half the sensor's size so the renders fit the budget; expect a partly trained
 # network (see README), a strong oracle, and the full report. The keypoint net needs ~600 steps before
 # its votes leave the object's centre (the part is nearly 180-degree symmetric from above), so the
-# budget goes to training steps. Sized for a CPU without bf16 (AVX2, fp32 training ~1 step/s, session
-# 15): 14 keypoint and 40 detector epochs took 28 min there (11 min where bf16 autocast runs).
+# budget goes to training steps (~11 min where bf16 autocast runs, ~28 min on an fp32-only AVX2 CPU).
 generate:
   part: bracket
   camera: {width: 320, height: 256, fx: 541.5, fy: 541.5}

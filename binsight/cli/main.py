@@ -76,6 +76,23 @@ def cmd_validate(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_config(args: argparse.Namespace) -> int:
+    from binsight.config.schema import config_to_dict, load_config
+
+    if args.docs:
+        from binsight.config.docs import config_reference
+        from binsight.io import atomic
+
+        atomic.write_text(Path(args.docs), config_reference())
+        print(f"wrote {args.docs}")
+        return 0
+    import yaml
+
+    cfg = load_config(args.config, args.sets)
+    print(yaml.safe_dump(config_to_dict(cfg), sort_keys=False, default_flow_style=None), end="")
+    return 0
+
+
 def cmd_demo(args: argparse.Namespace) -> int:
     from binsight.cli.demo import run_demo
     from binsight.config.schema import load_config
@@ -148,6 +165,17 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--out", default="out/demo", metavar="DIR", help="DIR/data, DIR/run, DIR/report")
     _common(d)
     d.set_defaults(func=cmd_demo, config_default="configs/demo.yaml")
+
+    f = sub.add_parser(
+        "config",
+        help="print the resolved config a run will use (defaults < --config < --set), or write docs/config.md",
+        description="Without options (or with --show): the config as YAML, every key resolved. "
+        "--docs FILE: the reference of every key (default, range, what it does) as Markdown.",
+    )
+    f.add_argument("--show", action="store_true", help="print the resolved config (the default action)")
+    f.add_argument("--docs", metavar="FILE", help="write the Markdown reference of every key to FILE")
+    _common(f)
+    f.set_defaults(func=cmd_config)
 
     k = sub.add_parser(
         "check",

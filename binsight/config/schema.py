@@ -21,17 +21,37 @@ from binsight.io.errors import BinsightError
 class CadConfig(Section):
     """CAD intake (`binsight cad`)."""
 
-    units: Literal["auto", "mm", "m", "inch"] = "auto"
-    # Largest side of a bin-picking part, in mm, that `units: auto` accepts as plausible.
-    plausible_size_mm: tuple[float, float] = (10.0, 600.0)
-    max_faces: int = Field(2_000_000, ge=4, le=50_000_000)
-    n_keypoints: int = Field(10, ge=3, le=64)
-    surface_samples: int = Field(20_000, ge=1_000, le=1_000_000)
-    symmetry: str = "auto"  # auto | none | path to a BOP-style symmetry JSON file
-    # Tolerance of symmetry detection, relative to the diameter.
-    symmetry_tolerance: float = Field(0.01, gt=0.0, le=0.1)
-    max_symmetry_order: int = Field(64, ge=2, le=128)
-    seed: int = Field(0, ge=0)
+    units: Literal["auto", "mm", "m", "inch"] = Field(
+        "auto", description="Units of the CAD file; auto infers them from the part's size (plausible_size_mm)."
+    )
+    plausible_size_mm: tuple[float, float] = Field(
+        (10.0, 600.0), description="[low, high] largest side of a part, in mm, that `units: auto` accepts as plausible."
+    )
+    max_faces: int = Field(
+        2_000_000, ge=4, le=50_000_000, description="Most faces a CAD mesh may have; more is an error."
+    )
+    n_keypoints: int = Field(
+        10,
+        ge=3,
+        le=64,
+        description="Surface keypoints by farthest point sampling; the part's centre is added as one more.",
+    )
+    surface_samples: int = Field(
+        20_000, ge=1_000, le=1_000_000, description="Surface samples that keypoints and symmetry detection draw from."
+    )
+    symmetry: str = Field(
+        "auto", description="auto = detect, none = no symmetry, or the path to a BOP-style symmetry JSON file."
+    )
+    symmetry_tolerance: float = Field(
+        0.01, gt=0.0, le=0.1, description="Tolerance of symmetry detection, as a fraction of the part's diameter."
+    )
+    max_symmetry_order: int = Field(
+        64,
+        ge=2,
+        le=128,
+        description="Highest rotational order tested; a part that passes it counts as continuously symmetric.",
+    )
+    seed: int = Field(0, ge=0, description="Seed of the surface sampling (keypoints and symmetry detection).")
 
     @model_validator(mode="after")
     def _size_range(self) -> CadConfig:
@@ -52,24 +72,30 @@ def _ordered(name: str, r: tuple) -> None:
 class CameraConfig(Section):
     """Intrinsics; the default is an Ensenso-N35-like camera cropped to 640x512."""
 
-    width: int = Field(640, ge=16, le=8192)
-    height: int = Field(512, ge=16, le=8192)
-    fx: float = Field(1083.0, gt=0)
-    fy: float = Field(1083.0, gt=0)
-    cx: float | None = None  # None: the image centre, (width - 1) / 2
-    cy: float | None = None
-    depth_scale: float = Field(0.1, gt=0, le=10.0)  # mm per unit of the uint16 depth PNGs
+    width: int = Field(640, ge=16, le=8192, description="Image width in px.")
+    height: int = Field(512, ge=16, le=8192, description="Image height in px.")
+    fx: float = Field(1083.0, gt=0, description="Focal length along x, in px.")
+    fy: float = Field(1083.0, gt=0, description="Focal length along y, in px.")
+    cx: float | None = Field(None, description="Principal point x in px; None = the image centre, (width - 1) / 2.")
+    cy: float | None = Field(None, description="Principal point y in px; None = the image centre, (height - 1) / 2.")
+    depth_scale: float = Field(0.1, gt=0, le=10.0, description="mm per unit of the uint16 depth PNGs.")
 
 
 class ViewPlanConfig(Section):
     """Eye-in-hand views on a spherical cap above the bin centre."""
 
-    views: int = Field(8, ge=1, le=128)
-    polar_deg: Range = (0.0, 30.0)
-    distance_mm: Range = (600.0, 800.0)
-    lookat_jitter_mm: float = Field(20.0, ge=0, le=500)
-    roll_deg: Range = (-180.0, 180.0)
-    poses_file: str | None = None  # JSON list of {"R_w2c": [9], "t_w2c": [3]} replaces the plan
+    views: int = Field(8, ge=1, le=128, description="Camera views per scene.")
+    polar_deg: Range = Field(
+        (0.0, 30.0), description="[low, high] angle of the view from the vertical, in degrees (uniform on the cap)."
+    )
+    distance_mm: Range = Field((600.0, 800.0), description="[low, high] camera distance from its look-at point, in mm.")
+    lookat_jitter_mm: float = Field(
+        20.0, ge=0, le=500, description="Random offset of the look-at point, in mm (half of it vertically)."
+    )
+    roll_deg: Range = Field((-180.0, 180.0), description="[low, high] camera roll about its optical axis, in degrees.")
+    poses_file: str | None = Field(
+        None, description='JSON list of {"R_w2c": [9], "t_w2c": [3]} that replaces the plan; None = the plan.'
+    )
 
     @model_validator(mode="after")
     def _ranges(self) -> ViewPlanConfig:
@@ -84,18 +110,33 @@ class ViewPlanConfig(Section):
 
 
 class BinConfig(Section):
-    inner_mm: tuple[float, float, float] = (300.0, 200.0, 100.0)
-    jitter_mm: float = Field(20.0, ge=0, le=200)
-    # Thin walls let parts tunnel through in Bullet; 50 mm was measured to hold.
-    wall_mm: float = Field(50.0, ge=30, le=500)
-    floor_mm: float = Field(50.0, ge=30, le=500)
+    """The bin the parts are dropped into."""
+
+    inner_mm: tuple[float, float, float] = Field(
+        (300.0, 200.0, 100.0), description="Inner length, width and depth of the bin, in mm."
+    )
+    jitter_mm: float = Field(
+        20.0, ge=0, le=200, description="Random change of each inner dimension per scene, +- this many mm."
+    )
+    wall_mm: float = Field(
+        50.0, ge=30, le=500, description="Wall thickness in mm; thin walls let parts tunnel through in Bullet."
+    )
+    floor_mm: float = Field(
+        50.0, ge=30, le=500, description="Floor thickness in mm; thin floors let parts tunnel through in Bullet."
+    )
 
 
 class PartsConfig(Section):
-    count: tuple[int, int] = (12, 20)
-    distractors: list[str] = []  # CAD files or embedded part names, annotated with obj_id 2, 3, ...
-    distractor_count: tuple[int, int] = (0, 0)
-    drop_height_mm: float = Field(60.0, ge=0, le=2000)  # above the rim, for the lowest part
+    """The parts dropped into each bin."""
+
+    count: tuple[int, int] = Field((12, 20), description="[low, high] number of target parts (obj_id 1) per scene.")
+    distractors: list[str] = Field(
+        [], description="CAD files or embedded part names of distractors, annotated with obj_id 2, 3, ..."
+    )
+    distractor_count: tuple[int, int] = Field((0, 0), description="[low, high] number of distractor parts per scene.")
+    drop_height_mm: float = Field(
+        60.0, ge=0, le=2000, description="Drop height of the lowest part above the bin's rim, in mm."
+    )
 
     @model_validator(mode="after")
     def _ranges(self) -> PartsConfig:
@@ -107,30 +148,51 @@ class PartsConfig(Section):
 
 
 class PhysicsConfig(Section):
-    shape: Literal["CONVEX_HULL", "MESH"] = "CONVEX_HULL"
-    world_scale: float = Field(1.0, ge=1.0, le=100.0)  # x10 makes MESH shapes robust at real scale
-    fps: int = Field(60, ge=10, le=1000)
-    substeps: int = Field(10, ge=1, le=100)
-    solver_iterations: int = Field(20, ge=1, le=200)
-    max_seconds: float = Field(8.0, gt=0, le=60)
-    speed_threshold_mm_s: float = Field(5.0, gt=0)
-    calm_seconds: float = Field(0.3, ge=0, le=10)
-    margin_mm: float = Field(0.2, ge=0, le=5)
-    friction: float = Field(0.5, ge=0, le=2)
-    restitution: float = Field(0.1, ge=0, le=1)
-    min_parts_kept: int = Field(1, ge=0)
-    max_interpenetration_mm: float = Field(0.5, gt=0)  # measured on the meshes; above it the drop is redone
+    """The drop into the bin (Blender's rigid bodies, Bullet)."""
+
+    shape: Literal["CONVEX_HULL", "MESH"] = Field("CONVEX_HULL", description="Collision shape of the parts.")
+    world_scale: float = Field(
+        1.0, ge=1.0, le=100.0, description="Scale of the physics world; x10 makes MESH shapes robust at real scale."
+    )
+    fps: int = Field(60, ge=10, le=1000, description="Simulation frames per second.")
+    substeps: int = Field(10, ge=1, le=100, description="Physics substeps per frame.")
+    solver_iterations: int = Field(20, ge=1, le=200, description="Constraint solver iterations per step.")
+    max_seconds: float = Field(
+        8.0, gt=0, le=60, description="Simulated time limit in s; reaching it unsettled is accepted."
+    )
+    speed_threshold_mm_s: float = Field(5.0, gt=0, description="Parts slower than this, in mm/s, count as at rest.")
+    calm_seconds: float = Field(
+        0.3, ge=0, le=10, description="Time in s that every part must stay at rest for the drop to count as settled."
+    )
+    margin_mm: float = Field(0.2, ge=0, le=5, description="Collision margin in mm.")
+    friction: float = Field(0.5, ge=0, le=2, description="Friction coefficient of parts and bin.")
+    restitution: float = Field(0.1, ge=0, le=1, description="Bounciness of parts and bin (0 = none).")
+    min_parts_kept: int = Field(
+        1, ge=0, description="Fewest target parts that must end in the bin; fewer and the drop is redone."
+    )
+    max_interpenetration_mm: float = Field(
+        0.5, gt=0, description="Most overlap of two parts, measured on the meshes, in mm; above it the drop is redone."
+    )
 
 
 class MaterialConfig(Section):
-    metallic: Range = (0.6, 1.0)
-    roughness: Range = (0.05, 0.5)
-    palettes: list[Literal["steel", "brass", "aluminium", "dark_steel", "copper"]] = ["steel", "brass", "aluminium"]
-    colour_jitter: float = Field(0.05, ge=0, le=0.5)
-    wear: Range = (0.0, 0.15)  # roughness variation by procedural noise (scratches and wear)
-    bump: Range = (0.0, 0.1)
-    bin_roughness: Range = (0.3, 0.9)
-    ground_roughness: Range = (0.3, 1.0)
+    """Materials of the parts, the bin and the ground, drawn per scene."""
+
+    metallic: Range = Field((0.6, 1.0), description="[low, high] metallic value of the parts.")
+    roughness: Range = Field((0.05, 0.5), description="[low, high] roughness of the parts.")
+    palettes: list[Literal["steel", "brass", "aluminium", "dark_steel", "copper"]] = Field(
+        ["steel", "brass", "aluminium"],
+        description="Finishes drawn from; one batch of parts per scene shares a finish.",
+    )
+    colour_jitter: float = Field(
+        0.05, ge=0, le=0.5, description="Random change of each colour channel of the finish, +- this much."
+    )
+    wear: Range = Field(
+        (0.0, 0.15), description="[low, high] roughness variation by procedural noise (scratches and wear)."
+    )
+    bump: Range = Field((0.0, 0.1), description="[low, high] strength of the wear noise's faint bump.")
+    bin_roughness: Range = Field((0.3, 0.9), description="[low, high] roughness of the bin.")
+    ground_roughness: Range = Field((0.3, 1.0), description="[low, high] roughness of the ground.")
 
     @model_validator(mode="after")
     def _ranges(self) -> MaterialConfig:
@@ -145,16 +207,22 @@ class MaterialConfig(Section):
 
 
 class LightConfig(Section):
-    count: tuple[int, int] = (1, 4)
-    types: list[Literal["POINT", "AREA", "SPOT"]] = ["POINT", "AREA", "SPOT"]
-    # Total irradiance of all lights at the bin centre, split among them at random; each light's power
-    # follows from its type and distance (point/spot P = 4*pi*d^2*E, area P = pi*d^2*E on axis). Diffuse
-    # grey (albedo 0.3) then renders at about 0.1-0.6 linear: bright and dim bins, rarely blown out.
-    irradiance_w_m2: Range = (1.0, 6.0)
-    temperature_k: Range = (3500.0, 7500.0)
-    distance_mm: Range = (700.0, 1500.0)
-    polar_deg: Range = (0.0, 60.0)
-    world_strength: Range = (0.05, 0.4)
+    """The scene's lights, drawn per scene."""
+
+    count: tuple[int, int] = Field((1, 4), description="[low, high] number of lights.")
+    types: list[Literal["POINT", "AREA", "SPOT"]] = Field(
+        ["POINT", "AREA", "SPOT"], description="Light types drawn from."
+    )
+    irradiance_w_m2: Range = Field(
+        (1.0, 6.0),
+        description="[low, high] total irradiance at the bin centre in W/m^2, split at random among the lights.",
+    )
+    temperature_k: Range = Field((3500.0, 7500.0), description="[low, high] colour temperature of each light, in K.")
+    distance_mm: Range = Field(
+        (700.0, 1500.0), description="[low, high] distance of each light from the bin centre, in mm."
+    )
+    polar_deg: Range = Field((0.0, 60.0), description="[low, high] angle of each light from the vertical, in degrees.")
+    world_strength: Range = Field((0.05, 0.4), description="[low, high] strength of the ambient world light.")
 
     @model_validator(mode="after")
     def _ranges(self) -> LightConfig:
@@ -171,61 +239,79 @@ class LightConfig(Section):
 
 
 class RenderConfig(Section):
-    samples: int = Field(8, ge=1, le=4096)
-    denoise: bool = True
-    max_bounces: int = Field(3, ge=0, le=32)
-    # The bin, ground and rough parts are diffuse: a second diffuse bounce changed the RGB by 1.6 of
-    # 255 levels on average and cost 0.2 CPU-s per view. Glossy paths (the metal) keep max_bounces.
-    diffuse_bounces: int = Field(1, ge=0, le=32)
-    # Reflective caustics (light the metal reflects onto the bin and onto other parts) are off, as
-    # is usual in production: they cost 0.45 CPU-s per view (RGB + IR, default preset); without them
-    # the RGB is 2% darker (mean absolute change, noise included: 4 of 255 levels on parts, 3 on
-    # the rest; reflections of the lit bin in the metal stay) and the IR pair carries no pattern
-    # dots reflected off the metal: valid part depth 71.6% vs 69.5%, within 2 mm 48.2% vs 45.9%
-    # (3 views of one scene).
-    caustics: bool = False
-    threads: int = Field(2, ge=1, le=256)
+    """The RGB render (Blender Cycles)."""
+
+    samples: int = Field(8, ge=1, le=4096, description="Path-tracing samples per pixel.")
+    denoise: bool = Field(True, description="Denoise the RGB render.")
+    max_bounces: int = Field(3, ge=0, le=32, description="Most light bounces of a path (the glossy ones on the metal).")
+    diffuse_bounces: int = Field(
+        1,
+        ge=0,
+        le=32,
+        description="Most diffuse bounces; a second barely changes the diffuse bin, ground and parts, at a cost.",
+    )
+    caustics: bool = Field(
+        False,
+        description="Reflective caustics (light the metal casts on bin and parts); off as usual in production: costly.",
+    )
+    threads: int = Field(2, ge=1, le=256, description="CPU threads per Blender render.")
 
 
 class SensorNoiseConfig(Section):
     """Applied to the rendered RGB after Blender."""
 
-    noise_std: Range = (0.0, 3.0)  # 8-bit levels
-    blur_sigma_px: Range = (0.0, 0.7)
-    exposure: Range = (0.85, 1.15)
+    noise_std: Range = Field((0.0, 3.0), description="[low, high] std of the per-view pixel noise, in 8-bit levels.")
+    blur_sigma_px: Range = Field((0.0, 0.7), description="[low, high] Gaussian blur sigma of each view, in px.")
+    exposure: Range = Field((0.85, 1.15), description="[low, high] brightness gain of each view.")
 
 
 class ProjectorConfig(Section):
     """The dot projector: the pattern is fixed per sensor (its own seed), like a real device."""
 
-    power_w: float = Field(60.0, gt=0, le=10_000)
-    density: float = Field(0.3, gt=0, le=0.9)  # fraction of the pattern covered by dots
-    dot_radius_px: float = Field(0.8, gt=0.3, le=10)  # in pattern pixels
-    # Pattern pixels per camera pixel (seen from the rig): about one keeps dots near pixel size.
-    pattern_scale: float = Field(1.0, gt=0.1, le=8)
-    seed: int = Field(1234, ge=0)
+    power_w: float = Field(60.0, gt=0, le=10_000, description="Power of the projector light, in W (Blender).")
+    density: float = Field(0.3, gt=0, le=0.9, description="Fraction of the pattern covered by dots.")
+    dot_radius_px: float = Field(0.8, gt=0.3, le=10, description="Dot radius in pattern pixels.")
+    pattern_scale: float = Field(
+        1.0, gt=0.1, le=8, description="Pattern pixels per camera pixel; about one keeps dots near pixel size."
+    )
+    seed: int = Field(1234, ge=0, description="Seed of the dot pattern.")
 
 
 class SgbmConfig(Section):
     """OpenCV StereoSGBM; P1 = p1_factor * block^2 and P2 = p2_factor * block^2 (single channel)."""
 
-    mode: Literal["SGBM", "HH", "3WAY", "HH4"] = "3WAY"
-    # 9 rather than 5 (3 views of a default-preset scene, metal parts, left IR from the RGB render):
-    # valid part pixels 73 -> 85%, median error 1.53 -> 1.29 mm (5 px blocks with the left IR rendered
-    # on its own: 77%, 1.42 mm); 11 px gains little more (87%, 1.25 mm) and blurs edges further.
-    block_size: int = Field(9, ge=1, le=31)
-    p1_factor: float = Field(8.0, ge=0)
-    p2_factor: float = Field(32.0, ge=0)
-    disp12_max_diff: int = Field(1, ge=-1, le=64)  # the left-right consistency check (px); -1 = off
-    uniqueness_ratio: int = Field(10, ge=0, le=100)
-    speckle_window_size: int = Field(100, ge=0, le=10_000)
-    speckle_range: int = Field(2, ge=0, le=64)
-    # 31 rather than 63: clipping the x-derivative pre-filter harder makes SGBM robust to the render
-    # noise of the undenoised IR pair (9 views of 3 default-preset scenes, metal parts: part pixels with
-    # depth within 2 mm of the truth 39 -> 45%, more than 5 mm off 3.6 -> 6.6%). 15 gives 50% / 10%
-    # there, but on polished metal (roughness 0.15, no wear) it fills the specular areas with the
-    # depth of the pattern's mirror image: 47% of part pixels > 5 mm off, against 32% at 31.
-    pre_filter_cap: int = Field(31, ge=1, le=63)
+    mode: Literal["SGBM", "HH", "3WAY", "HH4"] = Field("3WAY", description="StereoSGBM mode.")
+    block_size: int = Field(
+        9,
+        ge=1,
+        le=31,
+        description="Odd matching block size in px; 9: more valid depth on metal than 5, sharper than 11.",
+    )
+    p1_factor: float = Field(
+        8.0, ge=0, description="P1 / block_size^2: the penalty of a 1 px disparity change between neighbours."
+    )
+    p2_factor: float = Field(
+        32.0, ge=0, description="P2 / block_size^2: the penalty of larger disparity changes; must exceed p1_factor."
+    )
+    disp12_max_diff: int = Field(1, ge=-1, le=64, description="Left-right consistency check tolerance in px; -1 = off.")
+    uniqueness_ratio: int = Field(
+        10, ge=0, le=100, description="Margin in percent by which the best match must beat the second best."
+    )
+    speckle_window_size: int = Field(
+        100,
+        ge=0,
+        le=10_000,
+        description="Largest region in px that the speckle filter may invalidate as noise; 0 = off.",
+    )
+    speckle_range: int = Field(
+        2, ge=0, le=64, description="Largest disparity variation within a connected component (OpenCV speckleRange)."
+    )
+    pre_filter_cap: int = Field(
+        31,
+        ge=1,
+        le=63,
+        description="Clip of the x-derivative pre-filter; 31 rather than 63: robust to the IR render noise.",
+    )
 
     @model_validator(mode="after")
     def _odd(self) -> SgbmConfig:
@@ -237,37 +323,47 @@ class SgbmConfig(Section):
 
 
 class DepthNoiseConfig(Section):
-    quantization_mm: float = Field(0.0, ge=0, le=50)  # the sensor's depth step; 0 = SGBM's 1/16 px only
-    flying_pixel_prob: float = Field(0.0, ge=0, le=1)  # at depth edges, mix the two surfaces
-    disparity_noise_px: float = Field(0.0, ge=0, le=5)
+    """Extra noise on the stereo depth."""
+
+    quantization_mm: float = Field(
+        0.0, ge=0, le=50, description="The sensor's depth step in mm; 0 = SGBM's 1/16 px only."
+    )
+    flying_pixel_prob: float = Field(
+        0.0, ge=0, le=1, description="Chance that a pixel at a depth edge mixes the two surfaces."
+    )
+    disparity_noise_px: float = Field(
+        0.0, ge=0, le=5, description="Std of Gaussian noise added to the disparity, in px; 0 = none."
+    )
 
 
 class StereoConfig(Section):
     """Simulated active stereo: depth/ holds the stereo depth (registered to RGB, the left camera)."""
 
-    enabled: bool = True
-    baseline_mm: float = Field(101.0, gt=1, le=2000)  # Ensenso N35-like
-    projector_offset_mm: float | None = None  # along +x from the left camera; None: baseline / 2
-    depth_range_mm: Range = (450.0, 1100.0)  # sets the SGBM disparity search range
-    # The right IR render: 3 spp, not denoised (session 5). OIDN made the depth denser but less
-    # accurate; the raw pair with SGBM's pre-filter cap at 31 has as many part pixels within 2 mm of the
-    # truth as the denoised pair at 4 spp and cap 63 had, and half as many > 5 mm off (9 views of 3
-    # default-preset scenes, metal parts: 45% vs 45%, 6.6% vs 11.7%; valid 66% vs 74%, median error
-    # 1.25 vs 1.54 mm), without the OIDN passes of both IR images (0.5 CPU-s each per view). But the
-    # pipeline finds 1-3 fewer of the benchmark's 57 objects on it, with either network (README);
-    # denoise: true, samples: 4, sgbm.pre_filter_cap: 63 bring the session-4 sensor back.
-    samples: int = Field(3, ge=1, le=4096)
-    denoise: bool = False
-    # The left IR camera is the RGB camera: take the left IR image from the RGB render (light groups,
-    # at render.samples) instead of a render of its own at `samples`. One render fewer per view (13.2 ->
-    # 10.5 CPU-s at the default preset); the left image is a little noisier (the projector shares the
-    # render's light samples with the RGB lights), which SGBM's 9 px blocks more than make up for.
-    shared_left_render: bool = True
-    ambient: float = Field(0.02, ge=0, le=10)  # world strength in the IR pass
-    keep_ir: bool = False  # also store ir_left/ and ir_right/
-    projector: ProjectorConfig = ProjectorConfig()
-    sgbm: SgbmConfig = SgbmConfig()
-    noise: DepthNoiseConfig = DepthNoiseConfig()
+    enabled: bool = Field(True, description="Simulate the stereo depth; off = depth/ holds the renderer's exact depth.")
+    baseline_mm: float = Field(101.0, gt=1, le=2000, description="Stereo baseline in mm (Ensenso N35-like).")
+    projector_offset_mm: float | None = Field(
+        None, description="Projector position along +x from the left camera, in mm; None = baseline / 2."
+    )
+    depth_range_mm: Range = Field(
+        (450.0, 1100.0), description="[near, far] depth in mm; sets the SGBM disparity search range."
+    )
+    samples: int = Field(
+        3,
+        ge=1,
+        le=4096,
+        description="Samples per pixel of the IR renders; few suffice undenoised with sgbm.pre_filter_cap 31.",
+    )
+    denoise: bool = Field(
+        False, description="Denoise the IR renders (OIDN); off: the denoised pair gives denser but less accurate depth."
+    )
+    shared_left_render: bool = Field(
+        True, description="Take the left IR image from the RGB render (light groups): one render fewer per view."
+    )
+    ambient: float = Field(0.02, ge=0, le=10, description="World light strength in the IR pass.")
+    keep_ir: bool = Field(False, description="Also store the IR images in ir_left/ and ir_right/.")
+    projector: ProjectorConfig = Field(ProjectorConfig(), description="The dot projector.")
+    sgbm: SgbmConfig = Field(SgbmConfig(), description="Stereo matching.")
+    noise: DepthNoiseConfig = Field(DepthNoiseConfig(), description="Extra noise on the stereo depth.")
 
     @model_validator(mode="after")
     def _range(self) -> StereoConfig:
@@ -280,32 +376,34 @@ class StereoConfig(Section):
 class GenerateConfig(Section):
     """Scene generation (`binsight generate`)."""
 
-    part: str = "bracket"  # CAD file or embedded part name; obj_id 1
-    scenes: int = Field(10, ge=1, le=100_000)
-    seed: int = Field(0, ge=0)
-    workers: int = Field(1, ge=1, le=64)
-    retries: int = Field(3, ge=0, le=20)
-    camera: CameraConfig = CameraConfig()
-    view_plan: ViewPlanConfig = ViewPlanConfig()
-    bin: BinConfig = BinConfig()
-    parts: PartsConfig = PartsConfig()
-    physics: PhysicsConfig = PhysicsConfig()
-    material: MaterialConfig = MaterialConfig()
-    lights: LightConfig = LightConfig()
-    render: RenderConfig = RenderConfig()
-    sensor_noise: SensorNoiseConfig = SensorNoiseConfig()
-    stereo: StereoConfig = StereoConfig()
+    part: str = Field("bracket", description="CAD file or embedded part name of the target part (obj_id 1).")
+    scenes: int = Field(10, ge=1, le=100_000, description="Scenes to generate.")
+    seed: int = Field(0, ge=0, description="Seed of the scene plans (with the split and scene id).")
+    workers: int = Field(1, ge=1, le=64, description="Scenes generated in parallel.")
+    retries: int = Field(3, ge=0, le=20, description="New attempts at a scene whose drop failed.")
+    camera: CameraConfig = Field(CameraConfig(), description="Camera intrinsics.")
+    view_plan: ViewPlanConfig = Field(ViewPlanConfig(), description="Camera views per scene.")
+    bin: BinConfig = Field(BinConfig(), description="The bin.")
+    parts: PartsConfig = Field(PartsConfig(), description="The parts dropped into the bin.")
+    physics: PhysicsConfig = Field(PhysicsConfig(), description="The drop simulation.")
+    material: MaterialConfig = Field(MaterialConfig(), description="Materials.")
+    lights: LightConfig = Field(LightConfig(), description="Lights.")
+    render: RenderConfig = Field(RenderConfig(), description="The RGB render.")
+    sensor_noise: SensorNoiseConfig = Field(SensorNoiseConfig(), description="Noise on the rendered RGB.")
+    stereo: StereoConfig = Field(StereoConfig(), description="Simulated active stereo depth.")
 
 
 class Config(Section):
+    """The whole run config: one section per stage."""
+
     model_config = ConfigDict(extra="forbid", validate_assignment=True, populate_by_name=True)
 
-    cad: CadConfig = CadConfig()
-    generate: GenerateConfig = GenerateConfig()
-    train: TrainConfig = TrainConfig()
+    cad: CadConfig = Field(CadConfig(), description="CAD intake.")
+    generate: GenerateConfig = Field(GenerateConfig(), description="Scene generation.")
+    train: TrainConfig = Field(TrainConfig(), description="Training.")
     # `validate` would shadow pydantic's BaseModel.validate: the YAML key is an alias.
-    validation: ValidateConfig = Field(ValidateConfig(), alias="validate")
-    demo: DemoConfig = DemoConfig()
+    validation: ValidateConfig = Field(ValidateConfig(), alias="validate", description="Validation.")
+    demo: DemoConfig = Field(DemoConfig(), description="The end-to-end demo.")
 
 
 def _allowed_keys(model: type[BaseModel], loc: tuple[Any, ...]) -> list[str] | None:

@@ -12,102 +12,169 @@ from binsight.config.base import Section
 class DataConfig(Section):
     """Which instances become crops, and how crops are cut."""
 
-    obj_id: int = Field(0, ge=0)  # 0 = the only object in models_info.json (an error when there are several)
-    min_visib_fract: float = Field(0.3, ge=0.0, le=1.0)
-    min_px_visib: int = Field(64, ge=1)
-    val_fraction: float = Field(0.15, ge=0.0, lt=1.0)  # of the scenes (split by scene, never by image)
-    crop_size: int = Field(128, ge=32, le=256, multiple_of=32)
-    crop_pad: float = Field(0.15, ge=0.0, le=1.0)  # crop side = max(w, h) of bbox_visib * (1 + pad)
-    scale_jitter: float = Field(0.15, ge=0.0, le=0.5)  # side *= U(1 - j, 1 + j)
-    shift_jitter: float = Field(0.1, ge=0.0, le=0.3)  # centre += U(-j, j) * side
-    # Depth channel = (z - median valid z of the crop) / depth_norm_mm, 0 where invalid.
-    depth_norm_mm: float = Field(100.0, gt=0.0, le=2000.0)
-    # Per-instance patches are cached in memory, downscaled so their side is at most this.
-    cache_max_side: int = Field(192, ge=64, le=1024)
-    max_instances: int = Field(0, ge=0)  # 0 = all; otherwise the first N (in scene/image order)
-    # Each training crop of a part standing on edge (binsight/cad/rest.py) is drawn this many times per epoch
-    # (each draw its own jitter): on edge the sensor's depth is mostly mirrored pattern, and those parts
-    # carry the validation's misses. 1 = every crop once.
-    on_edge_repeat: int = Field(1, ge=1, le=8)
-    heatmap_sigma_px: float = Field(2.0, gt=0.0, le=16.0)
-    det_width: int = Field(320, ge=64, le=1280, multiple_of=32)  # detector input (letterboxed full image)
-    det_height: int = Field(256, ge=64, le=1280, multiple_of=32)
-    det_min_visib_fract: float = Field(0.1, ge=0.0, le=1.0)
+    obj_id: int = Field(
+        0,
+        ge=0,
+        description="Object trained on; 0 = the only one in models_info.json (an error when there are several).",
+    )
+    min_visib_fract: float = Field(
+        0.3, ge=0.0, le=1.0, description="Fewest visible fraction of an instance that becomes a keypoint crop."
+    )
+    min_px_visib: int = Field(
+        64, ge=1, description="Fewest visible pixels of an instance that becomes a keypoint crop."
+    )
+    val_fraction: float = Field(
+        0.15,
+        ge=0.0,
+        lt=1.0,
+        description="Fraction of the scenes held out for validation (split by scene, never by image).",
+    )
+    crop_size: int = Field(
+        128, ge=32, le=256, multiple_of=32, description="Side of the keypoint net's input crop, in px."
+    )
+    crop_pad: float = Field(0.15, ge=0.0, le=1.0, description="Crop side = max(w, h) of bbox_visib * (1 + crop_pad).")
+    scale_jitter: float = Field(0.15, ge=0.0, le=0.5, description="Crop side *= U(1 - j, 1 + j) in training.")
+    shift_jitter: float = Field(0.1, ge=0.0, le=0.3, description="Crop centre += U(-j, j) * side in training.")
+    depth_norm_mm: float = Field(
+        100.0,
+        gt=0.0,
+        le=2000.0,
+        description="Depth channel = (z - median valid z of the crop) / this, in mm; 0 where invalid.",
+    )
+    cache_max_side: int = Field(
+        192,
+        ge=64,
+        le=1024,
+        description="Largest side, in px, of the per-instance patches cached in memory (downscaled).",
+    )
+    max_instances: int = Field(
+        0, ge=0, description="Instances used; 0 = all, otherwise the first N (in scene/image order)."
+    )
+    on_edge_repeat: int = Field(
+        1, ge=1, le=8, description="Draws per epoch of each crop of a part standing on edge (the hard cases); 1 = once."
+    )
+    heatmap_sigma_px: float = Field(
+        2.0, gt=0.0, le=16.0, description="Sigma of the keypoint heatmap targets, in crop px."
+    )
+    det_width: int = Field(
+        320, ge=64, le=1280, multiple_of=32, description="Detector input width in px (the letterboxed full image)."
+    )
+    det_height: int = Field(
+        256, ge=64, le=1280, multiple_of=32, description="Detector input height in px (the letterboxed full image)."
+    )
+    det_min_visib_fract: float = Field(
+        0.1, ge=0.0, le=1.0, description="Fewest visible fraction of an instance that is a detector target."
+    )
 
 
 class AugmentConfig(Section):
     """Domain randomisation of crops and detector images (train split only)."""
 
-    enabled: bool = True
-    brightness: float = Field(0.3, ge=0.0, le=1.0)  # gain U(1 - b, 1 + b)
-    contrast: float = Field(0.3, ge=0.0, le=1.0)
-    saturation: float = Field(0.3, ge=0.0, le=1.0)
-    channel_gain: float = Field(0.1, ge=0.0, le=0.5)  # per-channel colour cast
-    blur_prob: float = Field(0.2, ge=0.0, le=1.0)
-    blur_sigma_max: float = Field(1.5, ge=0.1, le=5.0)
-    noise_std: float = Field(0.03, ge=0.0, le=0.3)  # on RGB in [0, 1]
-    depth_dropout_prob: float = Field(0.5, ge=0.0, le=1.0)  # chance of random hole blobs
-    depth_dropout_fract: float = Field(0.1, ge=0.0, le=0.8)  # up to this fraction of pixels
-    depth_noise_mm: float = Field(1.0, ge=0.0, le=20.0)
-    cutout_prob: float = Field(0.3, ge=0.0, le=1.0)
-    cutout_max_fract: float = Field(0.3, ge=0.0, le=0.6)  # side of the occluder relative to the crop
-    flip_prob: float = Field(0.5, ge=0.0, le=1.0)  # detector images: each of a left-right and an up-down flip
+    enabled: bool = Field(True, description="Augment the training images.")
+    brightness: float = Field(0.3, ge=0.0, le=1.0, description="Brightness gain U(1 - b, 1 + b).")
+    contrast: float = Field(0.3, ge=0.0, le=1.0, description="Contrast gain U(1 - c, 1 + c).")
+    saturation: float = Field(0.3, ge=0.0, le=1.0, description="Saturation gain U(1 - s, 1 + s).")
+    channel_gain: float = Field(0.1, ge=0.0, le=0.5, description="Per-channel gain jitter (a colour cast).")
+    blur_prob: float = Field(0.2, ge=0.0, le=1.0, description="Chance of a Gaussian blur.")
+    blur_sigma_max: float = Field(1.5, ge=0.1, le=5.0, description="Largest blur sigma, in px.")
+    noise_std: float = Field(
+        0.03, ge=0.0, le=0.3, description="Largest std of the pixel noise on RGB in [0, 1] (drawn per sample)."
+    )
+    depth_dropout_prob: float = Field(0.5, ge=0.0, le=1.0, description="Chance of random hole blobs in the depth.")
+    depth_dropout_fract: float = Field(
+        0.1, ge=0.0, le=0.8, description="Largest fraction of depth pixels the holes remove."
+    )
+    depth_noise_mm: float = Field(
+        1.0, ge=0.0, le=20.0, description="Largest std of the noise on the valid depth, in mm (drawn per sample)."
+    )
+    cutout_prob: float = Field(
+        0.3, ge=0.0, le=1.0, description="Chance of a random occluder (a rectangle, nearer depth or none) on the crop."
+    )
+    cutout_max_fract: float = Field(
+        0.3, ge=0.0, le=0.6, description="Largest side of the occluder, relative to the crop."
+    )
+    flip_prob: float = Field(
+        0.5, ge=0.0, le=1.0, description="Detector images: chance of each of a left-right and an up-down flip."
+    )
 
 
 class NetConfig(Section):
-    width: float = Field(0.5, ge=0.125, le=2.0)  # keypoint net width multiplier (1.0 = ResNet18 channels)
-    # Channels of an extra full-resolution decoder stage (raw input as skip); 0 = heads at half resolution,
-    # bilinearly upsampled to the crop: same overfit accuracy, 1.3x faster training, 1.6x faster ONNX here.
-    full_res_channels: int = Field(0, ge=0, le=256)
-    det_width: float = Field(0.25, ge=0.125, le=2.0)
+    """Network sizes."""
+
+    width: float = Field(0.5, ge=0.125, le=2.0, description="Keypoint net width multiplier (1.0 = ResNet18 channels).")
+    full_res_channels: int = Field(
+        0,
+        ge=0,
+        le=256,
+        description="Channels of an extra full-resolution decoder stage; 0 = heads at half resolution, faster.",
+    )
+    det_width: float = Field(0.25, ge=0.125, le=2.0, description="Detector width multiplier.")
 
 
 class LossConfig(Section):
-    mask: float = Field(1.0, ge=0.0)
-    mask_dice: float = Field(0.5, ge=0.0)
-    votes: float = Field(3.0, ge=0.0)
-    vote_depth: float = Field(1.0, ge=0.0)
-    heatmap: float = Field(1.0, ge=0.0)
-    vote_scale_px: float = Field(8.0, gt=0.0)  # the net predicts offset / scale (well-conditioned targets)
-    vote_depth_scale_mm: float = Field(20.0, gt=0.0)
-    det_heatmap: float = Field(1.0, ge=0.0)
-    det_size: float = Field(0.1, ge=0.0)
-    det_offset: float = Field(1.0, ge=0.0)
+    """Loss weights and target scales."""
+
+    mask: float = Field(1.0, ge=0.0, description="Weight of the mask's binary cross-entropy.")
+    mask_dice: float = Field(0.5, ge=0.0, description="Weight of the mask's Dice loss.")
+    votes: float = Field(3.0, ge=0.0, description="Weight of the in-image (dx, dy) keypoint votes.")
+    vote_depth: float = Field(1.0, ge=0.0, description="Weight of the depth (dz) keypoint votes.")
+    heatmap: float = Field(1.0, ge=0.0, description="Weight of the keypoint heatmaps' cross-entropy.")
+    vote_scale_px: float = Field(
+        8.0, gt=0.0, description="The net predicts vote offsets / this, in px (well-conditioned targets)."
+    )
+    vote_depth_scale_mm: float = Field(20.0, gt=0.0, description="The net predicts depth votes / this, in mm.")
+    det_heatmap: float = Field(1.0, ge=0.0, description="Weight of the detector's centre heatmap (focal loss).")
+    det_size: float = Field(0.1, ge=0.0, description="Weight of the detector's box size.")
+    det_offset: float = Field(1.0, ge=0.0, description="Weight of the detector's centre offset.")
 
 
 class StageConfig(Section):
     """One network's optimisation (the keypoint net, then the detector)."""
 
-    epochs: int = Field(30, ge=0, le=10_000)
-    batch_size: int = Field(16, ge=1, le=1024)
-    lr: float = Field(2e-3, gt=0.0, le=1.0)
-    weight_decay: float = Field(1e-4, ge=0.0, le=1.0)
-    warmup_steps: int = Field(100, ge=0)
-    schedule: Literal["cosine", "constant"] = "cosine"
-    min_lr_fract: float = Field(0.05, ge=0.0, le=1.0)
+    epochs: int = Field(30, ge=0, le=10_000, description="Training epochs; 0 = skip this network.")
+    batch_size: int = Field(16, ge=1, le=1024, description="Samples per step.")
+    lr: float = Field(2e-3, gt=0.0, le=1.0, description="Peak learning rate.")
+    weight_decay: float = Field(1e-4, ge=0.0, le=1.0, description="Weight decay.")
+    warmup_steps: int = Field(100, ge=0, description="Steps of linear warm-up (at most half of all steps).")
+    schedule: Literal["cosine", "constant"] = Field("cosine", description="Learning-rate schedule after the warm-up.")
+    min_lr_fract: float = Field(
+        0.05, ge=0.0, le=1.0, description="Final learning rate of the cosine schedule, as a fraction of lr."
+    )
 
 
 class TrainConfig(Section):
     """Training of the detector and the keypoint network (`binsight train`)."""
 
-    seed: int = Field(0, ge=0)
-    device: Literal["auto", "cpu", "cuda"] = "auto"
-    precision: Literal["auto", "bf16", "fp32"] = "auto"  # auto = bf16 where the CPU/GPU supports it
-    channels_last: bool = True
-    num_threads: int = Field(0, ge=0, le=256)  # 0 = all cores
-    checkpoint_every: int = Field(200, ge=1)  # steps
-    progress: bool = True
-    data: DataConfig = DataConfig()
-    augment: AugmentConfig = AugmentConfig()
-    net: NetConfig = NetConfig()
-    loss: LossConfig = LossConfig()
-    keypoints: StageConfig = StageConfig()
-    detector: StageConfig = StageConfig(epochs=30, batch_size=8, lr=2e-3)
-    val_every: int = Field(1, ge=1)  # epochs between validations (the last epoch is always validated)
-    opset: int = Field(18, ge=17, le=23)  # 18 is the dynamo exporter's lowest native opset
-    mask_threshold: float = Field(0.5, gt=0.0, lt=1.0)  # inference: pixels that cast keypoint candidates
-    det_threshold: float = Field(0.3, gt=0.0, lt=1.0)  # inference: detector centre score
-    det_max_detections: int = Field(50, ge=1, le=1000)
+    seed: int = Field(0, ge=0, description="Seed of the split, the sampling and the weights.")
+    device: Literal["auto", "cpu", "cuda"] = Field("auto", description="Training device; auto = CUDA when present.")
+    precision: Literal["auto", "bf16", "fp32"] = Field(
+        "auto", description="auto = bf16 where the CPU/GPU supports it, else fp32."
+    )
+    channels_last: bool = Field(
+        True, description="Train in channels_last memory format; off on the CPU where oneDNN would break a layer."
+    )
+    num_threads: int = Field(0, ge=0, le=256, description="CPU threads; 0 = all cores.")
+    checkpoint_every: int = Field(
+        200, ge=1, description="Steps between checkpoints (also written at each epoch's end and on a signal)."
+    )
+    progress: bool = Field(True, description="Show progress bars.")
+    data: DataConfig = Field(DataConfig(), description="Crops and instances.")
+    augment: AugmentConfig = Field(AugmentConfig(), description="Augmentation.")
+    net: NetConfig = Field(NetConfig(), description="Network sizes.")
+    loss: LossConfig = Field(LossConfig(), description="Loss weights.")
+    keypoints: StageConfig = Field(StageConfig(), description="The keypoint net's optimisation.")
+    detector: StageConfig = Field(
+        StageConfig(epochs=30, batch_size=8, lr=2e-3), description="The detector's optimisation."
+    )
+    val_every: int = Field(1, ge=1, description="Epochs between validations (the last epoch is always validated).")
+    opset: int = Field(
+        18, ge=17, le=23, description="ONNX opset of the export; 18 is the dynamo exporter's lowest native one."
+    )
+    mask_threshold: float = Field(
+        0.5, gt=0.0, lt=1.0, description="Inference: mask probability above which pixels cast keypoint candidates."
+    )
+    det_threshold: float = Field(0.3, gt=0.0, lt=1.0, description="Inference: the detector's centre score threshold.")
+    det_max_detections: int = Field(50, ge=1, le=1000, description="Most detections per image.")
 
     @model_validator(mode="after")
     def _some_training(self) -> TrainConfig:

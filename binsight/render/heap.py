@@ -4,8 +4,8 @@ glibc raises its mmap threshold each time a large block (an image) is freed, up 
 images come from the heap instead of their own mappings and the heap fragments: over 30 default-preset
 scenes the process grew from 160 to 196 MB (peaks 217) although it holds nothing from scene to scene.
 A fixed threshold keeps every image in its own mapping, returned when freed: 146 -> 153 MB over 30
-scenes (idle, session 7, bench/bench_generate.py; 147 -> 151 in session 6), for 0.09 CPU-s more
-per view (0.33 -> 0.42 in the parent: fresh pages for each image). It is a process-wide allocator setting, so only the
+scenes (bench/bench_generate.py, idle machine), for 0.09 CPU-s more per view (0.33 -> 0.42 in the
+parent: fresh pages for each image). It is a process-wide allocator setting, so only the
 `binsight generate` command and its benchmark make it; library callers (the demo, which trains in the
 same process afterwards) keep glibc's default.
 """
