@@ -1,26 +1,20 @@
-//! binsight's geometry core. Pure Rust; the Python bindings live behind the `python` feature.
+//! binsight's geometry core, pure Rust; the Python bindings live behind the `python` feature.
+//!
+//! - [`geom`]: rigid transforms, cameras, Kabsch, a kd-tree, rasterisation and image edges.
+//! - [`pose`]: multi-view keypoint fusion, association, RANSAC, ICP, the per-scene pipeline and
+//!   its confidence score.
+//! - [`refine`]: poses polished against each view's sensor depth and image edges.
+//! - [`metrics`]: BOP pose errors, matching and precision-recall.
+//!
+//! The bindings (`python`) depend on these modules, never the reverse.
 
-pub mod bop;
-pub mod camera;
-pub mod depth_refine;
-pub mod edges;
 pub mod error;
-pub mod fusion;
 pub mod geom;
-pub mod icp;
-pub mod images;
-pub mod kabsch;
-pub mod kdtree;
 pub mod metrics;
-pub mod pipeline;
-pub mod ransac;
-pub mod raster;
-pub mod scene;
-pub mod score;
+pub mod pose;
+pub mod refine;
 #[cfg(test)]
 mod synth;
 
 #[cfg(feature = "python")]
-mod py;
-#[cfg(feature = "python")]
-mod py_algo;
+mod python;

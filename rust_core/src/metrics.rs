@@ -2,11 +2,17 @@
 //! symmetry handling of `misc.get_symmetry_transformations`, plus BOP-style matching of
 //! estimates to ground truth and precision–recall.
 
-use crate::bop::ContinuousSymmetry;
 use crate::error::{CoreError, Result};
-use crate::geom::{axis_angle, rotation_angle, Pose};
+use crate::geom::transform::{axis_angle, rotation_angle, Pose};
 use kiddo::{ImmutableKdTree, SquaredEuclidean};
 use nalgebra::{Matrix4, Vector3};
+
+/// A continuous symmetry of a models_info entry: rotations about `axis` through `offset`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ContinuousSymmetry {
+    pub axis: Vector3<f64>,
+    pub offset: Vector3<f64>,
+}
 
 /// bop_toolkit's default `max_sym_disc_step` (fraction of the diameter travelled per step).
 pub const DEFAULT_SYM_DISC_STEP: f64 = 0.01;
@@ -69,7 +75,7 @@ fn check_pts(pts: &[Vector3<f64>]) -> Result<()> {
     if pts.is_empty() {
         return Err(CoreError::input("model_points", "no points"));
     }
-    crate::geom::check_finite(pts, "model_points")
+    crate::geom::transform::check_finite(pts, "model_points")
 }
 
 /// ADD: mean distance between model points under the two poses.
@@ -306,7 +312,7 @@ pub fn precision_recall(scores: &[f64], tp: &[bool], n_gt: usize) -> Result<PrCu
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::geom::Rng;
+    use crate::geom::transform::Rng;
     use nalgebra::Matrix3;
 
     fn cloud(rng: &mut Rng, n: usize) -> Vec<Vector3<f64>> {
@@ -341,7 +347,7 @@ mod tests {
         let mut rng = Rng::new(2);
         let half = cloud(&mut rng, 300);
         let flip = Pose::new(
-            crate::geom::axis_angle(&Vector3::z(), std::f64::consts::PI),
+            crate::geom::transform::axis_angle(&Vector3::z(), std::f64::consts::PI),
             Vector3::zeros(),
         );
         let pts: Vec<_> = half.iter().flat_map(|p| [*p, flip.apply(p)]).collect();
@@ -371,7 +377,7 @@ mod tests {
             assert!((p.apply(&s.offset) - s.offset).norm() < 1e-9);
         }
         let flip = Pose::new(
-            crate::geom::axis_angle(&Vector3::x(), std::f64::consts::PI),
+            crate::geom::transform::axis_angle(&Vector3::x(), std::f64::consts::PI),
             Vector3::zeros(),
         );
         let both = symmetry_transforms(&[flip.to_matrix4()], &[s], 0.01).unwrap();

@@ -1,10 +1,10 @@
 //! Synthetic multi-view scenes for the tests: cameras on a cone above the objects, Gaussian
 //! heatmaps at the projected keypoints and keypoint votes with a given outlier ratio.
 
-use crate::camera::Camera;
-use crate::fusion::{Candidate, CropBox, Detection, Heatmaps};
-use crate::geom::{Pose, Rng};
-use crate::icp::tests::bracket;
+use crate::geom::camera::Camera;
+use crate::geom::transform::{Pose, Rng};
+use crate::pose::fusion::{Candidate, CropBox, Detection, Heatmaps};
+use crate::pose::icp::tests::bracket;
 use nalgebra::{Matrix3, Vector3};
 
 pub struct Model {
@@ -175,7 +175,7 @@ pub fn detections(
 
 /// A pose of the bracket lying in the bin at `t`, rotated by `yaw` about world z.
 pub fn pose(yaw: f64, t: Vector3<f64>) -> Pose {
-    let r =
-        crate::geom::axis_angle(&Vector3::z(), yaw) * crate::geom::axis_angle(&Vector3::x(), 0.4);
+    let r = crate::geom::transform::axis_angle(&Vector3::z(), yaw)
+        * crate::geom::transform::axis_angle(&Vector3::x(), 0.4);
     Pose::new(r, t)
 }

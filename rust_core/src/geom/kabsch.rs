@@ -1,7 +1,7 @@
 //! Weighted Kabsch (Umeyama without scale): the rigid transform minimising Σ wᵢ‖R·srcᵢ + t − dstᵢ‖².
 
 use crate::error::{CoreError, Result};
-use crate::geom::Pose;
+use crate::geom::transform::Pose;
 use nalgebra::{Matrix3, Vector3};
 
 /// Relative size of the second singular value of the cross-covariance below which the point
@@ -97,7 +97,7 @@ pub fn kabsch(src: &[Vector3<f64>], dst: &[Vector3<f64>], weights: Option<&[f64]
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::geom::Rng;
+    use crate::geom::transform::Rng;
 
     fn random_cloud(rng: &mut Rng, n: usize, scale: f64) -> Vec<Vector3<f64>> {
         (0..n)
@@ -145,7 +145,7 @@ mod tests {
             Vector3::new(0.0, 20.0, 0.0),
         ];
         let truth = Pose::new(
-            crate::geom::axis_angle(&Vector3::new(1.0, 1.0, 0.0), 2.5),
+            crate::geom::transform::axis_angle(&Vector3::new(1.0, 1.0, 0.0), 2.5),
             Vector3::new(5.0, 5.0, 5.0),
         );
         let dst: Vec<_> = src.iter().map(|p| truth.apply(p)).collect();

@@ -10,9 +10,9 @@
 //! distinct ones returned, best first.
 
 use crate::error::{CoreError, Result};
-use crate::fusion::{Field, VoteAcc, WorldCandidate};
-use crate::geom::{rotation_distance, Pose, Rng};
-use crate::kabsch::kabsch;
+use crate::geom::kabsch::kabsch;
+use crate::geom::transform::{rotation_distance, Pose, Rng};
+use crate::pose::fusion::{Field, VoteAcc, WorldCandidate};
 use nalgebra::Vector3;
 use rayon::prelude::*;
 
@@ -166,7 +166,7 @@ fn check_inputs(model_kps: &[Vector3<f64>], p: &RansacParams) -> Result<()> {
             "need at least 3 model keypoints",
         ));
     }
-    crate::geom::check_finite(model_kps, "model_keypoints")?;
+    crate::geom::transform::check_finite(model_kps, "model_keypoints")?;
     kabsch(model_kps, model_kps, None)
         .map_err(|_| CoreError::input("model_keypoints", "model keypoints are collinear"))?;
     Ok(())
@@ -225,93 +225,143 @@ fn ransac_core(
     p: &RansacParams,
 ) -> Result<Vec<Hypothesis>> {
     let k = model_kps.len();
-    // Per keypoint, in parallel: the candidates with finite U, the lowest ones sorted by U (ties
-    // by candidate order) as far as the truncations need them, with the cumulative sampling
-    // weights. Only that head is sorted: the sampling weights do not depend on the order of the
-    // rest, which `select_nth_unstable` leaves deterministic for the same input.
+    // Per keypoint, in parallel (see `prepare_keypoint`).
     let prepared: Vec<(PerKp, Vec<Vector3<f64>>)> = buckets
         .par_iter()
-        .map(|&(pts, us)| {
-            let mut idx: Vec<(u64, u32)> = us
-                .iter()
-                .enumerate()
-                .filter(|(_, u)| u.is_finite())
-                .map(|(i, &u)| (total_key(u), i as u32))
-                .collect();
-            let n_lo = if p.lo_max_candidates == 0 {
-                idx.len()
-            } else {
-                p.lo_max_candidates.min(idx.len())
-            };
-            let n_head = if p.max_candidates > 0 {
-                p.max_candidates.max(n_lo)
-            } else {
-                n_lo
-            };
-            sort_head(&mut idx, n_head);
-            let lo_pts = idx[..n_lo].iter().map(|&(_, i)| pts[i as usize]).collect();
-            if p.max_candidates > 0 {
-                idx.truncate(p.max_candidates);
-            }
-            let umin = idx.first().map_or(0.0, |&(_, i)| us[i as usize]);
-            let mut acc = 0.0;
-            let cdf = idx
-                .iter()
-                .map(|&(_, i)| {
-                    acc += (-(us[i as usize] - umin) / p.temperature).exp();
-                    acc
-                })
-                .collect();
-            let per = PerKp {
-                pts: idx.iter().map(|&(_, i)| pts[i as usize]).collect(),
-                cdf,
-            };
-            (per, lo_pts)
-        })
+        .map(|&(pts, us)| prepare_keypoint(pts, us, p))
         .collect();
     let (per, all_pts): (Vec<PerKp>, Vec<Vec<Vector3<f64>>>) = prepared.into_iter().unzip();
     let avail: Vec<usize> = (0..k).filter(|&kp| !per[kp].pts.is_empty()).collect();
     if avail.len() < 3 {
         return Ok(Vec::new());
     }
-    let score_of = |pose: &Pose| -> (f64, f64) {
-        let kw: Vec<Vector3<f64>> = model_kps.iter().map(|o| pose.apply(o)).collect();
-        field.pose_uncertainty(&kw)
-    };
     let samples: Vec<(usize, Pose)> = (0..p.iterations)
         .into_par_iter()
-        .filter_map(|it| {
-            let mut rng = Rng::stream(p.seed, it as u64);
-            let n = avail.len();
-            let a = rng.below(n);
-            let mut b = rng.below(n - 1);
-            if b >= a {
-                b += 1;
-            }
-            let mut c = rng.below(n - 2);
-            for lo in [a.min(b), a.max(b)] {
-                if c >= lo {
-                    c += 1;
-                }
-            }
-            let ks = [avail[a], avail[b], avail[c]];
-            let mut q = [Vector3::zeros(); 3];
-            for (j, &kp) in ks.iter().enumerate() {
-                q[j] = *per[kp].sample(&mut rng)?;
-            }
-            let o = [model_kps[ks[0]], model_kps[ks[1]], model_kps[ks[2]]];
-            for (i, j) in [(0, 1), (0, 2), (1, 2)] {
-                if ((q[i] - q[j]).norm() - (o[i] - o[j]).norm()).abs() > p.rigidity_tol {
-                    return None;
-                }
-            }
-            let pose = kabsch(&o, &q, None).ok()?;
-            Some((it, pose))
+        .filter_map(|it| draw_sample(it, &avail, &per, model_kps, p))
+        .collect();
+    let raw = score_samples(field, &samples, model_kps);
+    let rot = p.nms_rotation_deg.to_radians();
+    let mut kept: Vec<Pose> = Vec::new();
+    for (_, _, pose) in &raw {
+        if kept.len() >= p.top_k {
+            break;
+        }
+        if !kept
+            .iter()
+            .any(|k| same_pose(k, pose, syms, rot, p.nms_translation))
+        {
+            kept.push(*pose);
+        }
+    }
+    let mut refined: Vec<Hypothesis> = kept
+        .par_iter()
+        .map(|pose| local_optimisation(field, pose, model_kps, &all_pts, p))
+        .collect();
+    refined.sort_by(|a, b| a.score.total_cmp(&b.score));
+    let mut out: Vec<Hypothesis> = Vec::new();
+    for h in refined {
+        if !out
+            .iter()
+            .any(|o| same_pose(&o.pose, &h.pose, syms, rot, p.nms_translation))
+        {
+            out.push(h);
+        }
+    }
+    Ok(out)
+}
+
+/// One keypoint's candidates with finite U, the lowest ones sorted by U (ties by candidate order)
+/// as far as the truncations need them, with the cumulative sampling weights, and the candidates
+/// the local optimisation uses. Only that head is sorted: the sampling weights do not depend on
+/// the order of the rest, which `select_nth_unstable` leaves deterministic for the same input.
+fn prepare_keypoint(
+    pts: &[Vector3<f64>],
+    us: &[f64],
+    p: &RansacParams,
+) -> (PerKp, Vec<Vector3<f64>>) {
+    let mut idx: Vec<(u64, u32)> = us
+        .iter()
+        .enumerate()
+        .filter(|(_, u)| u.is_finite())
+        .map(|(i, &u)| (total_key(u), i as u32))
+        .collect();
+    let n_lo = if p.lo_max_candidates == 0 {
+        idx.len()
+    } else {
+        p.lo_max_candidates.min(idx.len())
+    };
+    let n_head = if p.max_candidates > 0 {
+        p.max_candidates.max(n_lo)
+    } else {
+        n_lo
+    };
+    sort_head(&mut idx, n_head);
+    let lo_pts = idx[..n_lo].iter().map(|&(_, i)| pts[i as usize]).collect();
+    if p.max_candidates > 0 {
+        idx.truncate(p.max_candidates);
+    }
+    let umin = idx.first().map_or(0.0, |&(_, i)| us[i as usize]);
+    let mut acc = 0.0;
+    let cdf = idx
+        .iter()
+        .map(|&(_, i)| {
+            acc += (-(us[i as usize] - umin) / p.temperature).exp();
+            acc
         })
         .collect();
-    // Σ_k U_k of every sample, scored per keypoint and view over all samples at once (one
-    // heatmap in cache at a time); the same arithmetic, in the same order, as `score_of`.
-    let per_kp: Vec<Vec<f64>> = (0..k)
+    let per = PerKp {
+        pts: idx.iter().map(|&(_, i)| pts[i as usize]).collect(),
+        cdf,
+    };
+    (per, lo_pts)
+}
+
+/// Iteration `it`'s sample: 3 different available keypoints, one candidate each, fitted by
+/// Kabsch; None when a candidate is missing, the triple is not rigid or the fit degenerate.
+fn draw_sample(
+    it: usize,
+    avail: &[usize],
+    per: &[PerKp],
+    model_kps: &[Vector3<f64>],
+    p: &RansacParams,
+) -> Option<(usize, Pose)> {
+    let mut rng = Rng::stream(p.seed, it as u64);
+    let n = avail.len();
+    let a = rng.below(n);
+    let mut b = rng.below(n - 1);
+    if b >= a {
+        b += 1;
+    }
+    let mut c = rng.below(n - 2);
+    for lo in [a.min(b), a.max(b)] {
+        if c >= lo {
+            c += 1;
+        }
+    }
+    let ks = [avail[a], avail[b], avail[c]];
+    let mut q = [Vector3::zeros(); 3];
+    for (j, &kp) in ks.iter().enumerate() {
+        q[j] = *per[kp].sample(&mut rng)?;
+    }
+    let o = [model_kps[ks[0]], model_kps[ks[1]], model_kps[ks[2]]];
+    for (i, j) in [(0, 1), (0, 2), (1, 2)] {
+        if ((q[i] - q[j]).norm() - (o[i] - o[j]).norm()).abs() > p.rigidity_tol {
+            return None;
+        }
+    }
+    let pose = kabsch(&o, &q, None).ok()?;
+    Some((it, pose))
+}
+
+/// Σ_k U_k of every sample with its iteration and pose, best first (ties by iteration). Scored
+/// per keypoint and view over all samples at once (one heatmap in cache at a time); the same
+/// arithmetic, in the same order, as [`Field::pose_uncertainty`].
+fn score_samples(
+    field: &Field<'_>,
+    samples: &[(usize, Pose)],
+    model_kps: &[Vector3<f64>],
+) -> Vec<(f64, usize, Pose)> {
+    let per_kp: Vec<Vec<f64>> = (0..model_kps.len())
         .into_par_iter()
         .map(|kp| {
             let pts: Vec<Vector3<f64>> = samples
@@ -334,82 +384,73 @@ fn ransac_core(
         })
         .collect();
     raw.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
-    let rot = p.nms_rotation_deg.to_radians();
-    let mut kept: Vec<Pose> = Vec::new();
-    for (_, _, pose) in &raw {
-        if kept.len() >= p.top_k {
+    raw
+}
+
+/// The candidates within `inlier_radius` of each keypoint `pose` predicts: their means, counts
+/// and total (see [`Consensus`]).
+fn inliers_of(
+    pose: &Pose,
+    model_kps: &[Vector3<f64>],
+    all_pts: &[Vec<Vector3<f64>>],
+    r2: f64,
+) -> Consensus {
+    let (mut src, mut dst, mut w, mut total) = (Vec::new(), Vec::new(), Vec::new(), 0);
+    for kp in 0..model_kps.len() {
+        let pred = pose.apply(&model_kps[kp]);
+        let (mut s, mut n) = (Vector3::zeros(), 0usize);
+        for c in &all_pts[kp] {
+            if (c - pred).norm_squared() <= r2 {
+                s += c;
+                n += 1;
+            }
+        }
+        if n > 0 {
+            src.push(model_kps[kp]);
+            dst.push(s / n as f64);
+            w.push(n as f64);
+            total += n;
+        }
+    }
+    (src, dst, w, total)
+}
+
+/// A kept sample refined by weighted Kabsch on its inlier means, then scored. A step is accepted
+/// while the consensus does not shrink. U itself is not the criterion: bilinear heatmaps have
+/// their maxima at cell centres, so U is quantised at the cell size and would stop the
+/// refinement short of the candidates' precision.
+fn local_optimisation(
+    field: &Field<'_>,
+    pose: &Pose,
+    model_kps: &[Vector3<f64>],
+    all_pts: &[Vec<Vector3<f64>>],
+    p: &RansacParams,
+) -> Hypothesis {
+    let r2 = p.inlier_radius * p.inlier_radius;
+    let mut best = *pose;
+    let mut cur = inliers_of(&best, model_kps, all_pts, r2);
+    for _ in 0..p.lo_iterations {
+        let Ok(next) = kabsch(&cur.0, &cur.1, Some(&cur.2)) else {
+            break;
+        };
+        let nxt = inliers_of(&next, model_kps, all_pts, r2);
+        if nxt.3 < cur.3 {
             break;
         }
-        if !kept
-            .iter()
-            .any(|k| same_pose(k, pose, syms, rot, p.nms_translation))
-        {
-            kept.push(*pose);
+        let moved = (next.t - best.t).norm() + rotation_distance(&next.r, &best.r);
+        best = next;
+        cur = nxt;
+        if moved < 1e-9 {
+            break;
         }
     }
-    let r2 = p.inlier_radius * p.inlier_radius;
-    let inliers_of = |pose: &Pose| -> Consensus {
-        let (mut src, mut dst, mut w, mut total) = (Vec::new(), Vec::new(), Vec::new(), 0);
-        for kp in 0..k {
-            let pred = pose.apply(&model_kps[kp]);
-            let (mut s, mut n) = (Vector3::zeros(), 0usize);
-            for c in &all_pts[kp] {
-                if (c - pred).norm_squared() <= r2 {
-                    s += c;
-                    n += 1;
-                }
-            }
-            if n > 0 {
-                src.push(model_kps[kp]);
-                dst.push(s / n as f64);
-                w.push(n as f64);
-                total += n;
-            }
-        }
-        (src, dst, w, total)
-    };
-    let mut refined: Vec<Hypothesis> = kept
-        .par_iter()
-        .map(|pose| {
-            // Accept a step while the consensus does not shrink. U itself is not the criterion:
-            // bilinear heatmaps have their maxima at cell centres, so U is quantised at the cell
-            // size and would stop the refinement short of the candidates' precision.
-            let mut best = *pose;
-            let mut cur = inliers_of(&best);
-            for _ in 0..p.lo_iterations {
-                let Ok(next) = kabsch(&cur.0, &cur.1, Some(&cur.2)) else {
-                    break;
-                };
-                let nxt = inliers_of(&next);
-                if nxt.3 < cur.3 {
-                    break;
-                }
-                let moved = (next.t - best.t).norm() + rotation_distance(&next.r, &best.r);
-                best = next;
-                cur = nxt;
-                if moved < 1e-9 {
-                    break;
-                }
-            }
-            let best_n = cur.3;
-            let (score, uncertainty) = score_of(&best);
-            Hypothesis {
-                pose: best,
-                score,
-                uncertainty,
-                inliers: best_n,
-            }
-        })
-        .collect();
-    refined.sort_by(|a, b| a.score.total_cmp(&b.score));
-    let mut out: Vec<Hypothesis> = Vec::new();
-    for h in refined {
-        if !out
-            .iter()
-            .any(|o| same_pose(&o.pose, &h.pose, syms, rot, p.nms_translation))
-        {
-            out.push(h);
-        }
+    let best_n = cur.3;
+    let kw: Vec<Vector3<f64>> = model_kps.iter().map(|o| best.apply(o)).collect();
+    let (score, uncertainty) = field.pose_uncertainty(&kw);
+    Hypothesis {
+        pose: best,
+        score,
+        uncertainty,
+        inliers: best_n,
     }
-    Ok(out)
 }

@@ -1,15 +1,13 @@
 //! The whole per-scene method: association → uncertainty → RANSAC → filtered ICP → confidence.
 
-use crate::camera::Camera;
 use crate::error::{CoreError, Result};
-use crate::fusion::{
-    associate_centres, check_detections, detection_centres, Detection, Field, Group, ViewMode,
-    VoteAcc, WorldCandidate,
-};
-use crate::geom::{check_finite, Pose};
-use crate::icp::{icp, icp_stats, IcpParams, IcpResult, ModelIndex};
-use crate::ransac::{ransac_buckets, Hypothesis, RansacParams};
-use crate::score::{confidence, ScoreWeights};
+use crate::geom::camera::Camera;
+use crate::geom::transform::{check_finite, Pose};
+use crate::pose::associate::{associate_centres, detection_centres, Group};
+use crate::pose::fusion::{check_detections, Detection, Field, ViewMode, VoteAcc, WorldCandidate};
+use crate::pose::icp::{icp, icp_stats, IcpParams, IcpResult, ModelIndex};
+use crate::pose::ransac::{ransac_buckets, Hypothesis, RansacParams};
+use crate::pose::score::{confidence, ScoreWeights};
 use nalgebra::Vector3;
 use rayon::prelude::*;
 
@@ -423,6 +421,47 @@ pub fn estimate_poses_grouped(
     syms: &[Pose],
     p: &PipelineParams,
 ) -> Result<Vec<ObjectEstimate>> {
+    check_inputs(cams, dets, model_kps, p)?;
+    let (groups, given_starts): (Vec<Group>, Vec<Option<Pose>>) = match groups {
+        Some(g) => (
+            given_groups(cams, dets, g, p.assoc_radius)?,
+            g.iter().map(|x| x.start).collect(),
+        ),
+        None => {
+            let centres = detection_centres(cams, dets, p.assoc_radius);
+            let a = associate_centres(dets, centres, p.assoc_radius)?;
+            let n = a.len();
+            (a, vec![None; n])
+        }
+    };
+    let scene = Scene {
+        cams,
+        dets,
+        model_kps,
+        model,
+        syms,
+        p,
+    };
+    let results: Vec<Result<Option<ObjectEstimate>>> = groups
+        .par_iter()
+        .zip(given_starts.par_iter())
+        .map(|(g, given_start)| scene.estimate_object(g, given_start))
+        .collect();
+    let mut out = Vec::new();
+    for r in results {
+        if let Some(e) = r? {
+            out.push(e);
+        }
+    }
+    Ok(out)
+}
+
+fn check_inputs(
+    cams: &[Camera],
+    dets: &[Detection],
+    model_kps: &[Vector3<f64>],
+    p: &PipelineParams,
+) -> Result<()> {
     if cams.is_empty() {
         return Err(CoreError::input("cameras", "no cameras"));
     }
@@ -447,120 +486,145 @@ pub fn estimate_poses_grouped(
             "must be a finite number > 0",
         ));
     }
-    let (groups, given_starts): (Vec<Group>, Vec<Option<Pose>>) = match groups {
-        Some(g) => (
-            given_groups(cams, dets, g, p.assoc_radius)?,
-            g.iter().map(|x| x.start).collect(),
-        ),
-        None => {
-            let centres = detection_centres(cams, dets, p.assoc_radius);
-            let a = associate_centres(dets, centres, p.assoc_radius)?;
-            let n = a.len();
-            (a, vec![None; n])
-        }
-    };
-    let results: Vec<Result<Option<ObjectEstimate>>> = groups
-        .par_iter()
-        .zip(given_starts.par_iter())
-        .map(|(g, given_start)| {
-            let field = Field::new(cams, dets, &g.detections, p.views, p.eps)?;
-            let votes = ObjectVotes::new(cams, dets, &g.detections, model_kps.len());
-            let owns: Vec<usize> = g
-                .detections
-                .iter()
-                .enumerate()
-                .map(|(pos, &d)| field.term_of(dets[d].view, pos))
-                .collect();
-            let un = votes.uncertainty(&field, &owns, p.max_uncertainty_views);
-            let (u, u_norm): (Vec<f64>, Vec<f64>) = un.into_iter().unzip();
-            let buckets: Vec<(&[Vector3<f64>], &[f64])> = votes
-                .kp_start
-                .windows(2)
-                .map(|w| (&votes.p[w[0]..w[1]], &u[w[0]..w[1]]))
-                .collect();
-            let hyps = ransac_buckets(&field, &buckets, model_kps, syms, &p.ransac)?;
-            if hyps.is_empty() && given_start.is_none() {
-                return Ok(None);
-            }
-            let cloud = votes.cloud(&u_norm);
-            let filtered = filter_cloud(&cloud, p.cloud_keep_fraction, p.cloud_max_uncertainty)?;
-            let n_icp = if p.icp_hypotheses == 0 {
-                hyps.len()
-            } else {
-                p.icp_hypotheses.min(hyps.len())
-            };
-            let mut best: Option<ObjectEstimate> = None;
-            let given = given_start.map(|s| (hyps.len(), s));
-            let starts = hyps
-                .iter()
-                .take(n_icp)
-                .map(|h| h.pose)
-                .enumerate()
-                .chain(given)
-                .flat_map(|(hi, pose)| {
-                    std::iter::once((hi, pose))
-                        .chain(p.twins.iter().map(move |tw| (hi, pose.compose(tw))))
-                });
-            for (hi, start) in starts {
-                // Candidates for this start: the ICP pose, and the start itself when ICP did not
-                // succeed (a failed ICP may have wandered off a good start).
-                let mut options: Vec<(Pose, f64, f64)> = Vec::new();
-                let mut icp_res = None;
-                if filtered.is_empty() {
-                    options.push((start, f64::INFINITY, 0.0));
-                } else {
-                    let r = icp(model, &filtered, &start, &p.icp)?;
-                    options.push((r.pose, r.rmse, r.inlier_fraction));
-                    if !r.success {
-                        let (rmse, frac) = icp_stats(model, &filtered, &start, &p.icp);
-                        options.push((start, rmse, frac));
-                    }
-                    icp_res = Some(r);
-                }
-                for (pose, rmse, frac) in options {
-                    let kw: Vec<Vector3<f64>> = model_kps.iter().map(|o| pose.apply(o)).collect();
-                    let (_, un) = field.pose_uncertainty(&kw);
-                    let conf = confidence(un, rmse, frac, &p.weights);
-                    if best.as_ref().is_none_or(|b| conf > b.confidence) {
-                        best = Some(ObjectEstimate {
-                            detections: g.detections.clone(),
-                            centre: g.centre,
-                            pose,
-                            confidence: conf,
-                            uncertainty: un,
-                            rmse,
-                            inlier_fraction: frac,
-                            icp: icp_res.clone(),
-                            chosen: hi,
-                            hypotheses: Vec::new(),
-                            cloud_points: cloud.points.len(),
-                            cloud_filtered: filtered.len(),
-                        });
-                    }
-                }
-            }
-            Ok(best.map(|mut b| {
-                b.hypotheses = hyps;
-                b
-            }))
-        })
-        .collect();
-    let mut out = Vec::new();
-    for r in results {
-        if let Some(e) = r? {
-            out.push(e);
-        }
-    }
-    Ok(out)
+    Ok(())
 }
+
+/// What every object of one scene is estimated against.
+struct Scene<'a> {
+    cams: &'a [Camera],
+    dets: &'a [Detection<'a>],
+    model_kps: &'a [Vector3<f64>],
+    model: &'a ModelIndex,
+    syms: &'a [Pose],
+    p: &'a PipelineParams,
+}
+
+impl Scene<'_> {
+    /// One object: RANSAC on its candidates, ICP from the best hypotheses (and the given start),
+    /// the most confident result kept; None when there is no hypothesis and no start.
+    fn estimate_object(
+        &self,
+        g: &Group,
+        given_start: &Option<Pose>,
+    ) -> Result<Option<ObjectEstimate>> {
+        let (cams, dets, model_kps, p) = (self.cams, self.dets, self.model_kps, self.p);
+        let field = Field::new(cams, dets, &g.detections, p.views, p.eps)?;
+        let votes = ObjectVotes::new(cams, dets, &g.detections, model_kps.len());
+        let owns: Vec<usize> = g
+            .detections
+            .iter()
+            .enumerate()
+            .map(|(pos, &d)| field.term_of(dets[d].view, pos))
+            .collect();
+        let un = votes.uncertainty(&field, &owns, p.max_uncertainty_views);
+        let (u, u_norm): (Vec<f64>, Vec<f64>) = un.into_iter().unzip();
+        let buckets: Vec<(&[Vector3<f64>], &[f64])> = votes
+            .kp_start
+            .windows(2)
+            .map(|w| (&votes.p[w[0]..w[1]], &u[w[0]..w[1]]))
+            .collect();
+        let hyps = ransac_buckets(&field, &buckets, model_kps, self.syms, &p.ransac)?;
+        if hyps.is_empty() && given_start.is_none() {
+            return Ok(None);
+        }
+        let cloud = votes.cloud(&u_norm);
+        let filtered = filter_cloud(&cloud, p.cloud_keep_fraction, p.cloud_max_uncertainty)?;
+        let best = self.best_start(&field, g, &hyps, given_start, &cloud, &filtered)?;
+        Ok(best.map(|mut b| {
+            b.hypotheses = hyps;
+            b
+        }))
+    }
+
+    /// ICP from each of the first `icp_hypotheses` hypotheses and the given start (each also
+    /// composed with every twin); the option the confidence ranks highest wins, earlier on ties.
+    fn best_start(
+        &self,
+        field: &Field<'_>,
+        g: &Group,
+        hyps: &[Hypothesis],
+        given_start: &Option<Pose>,
+        cloud: &ObjectCloud,
+        filtered: &[Vector3<f64>],
+    ) -> Result<Option<ObjectEstimate>> {
+        let p = self.p;
+        let n_icp = if p.icp_hypotheses == 0 {
+            hyps.len()
+        } else {
+            p.icp_hypotheses.min(hyps.len())
+        };
+        let mut best: Option<ObjectEstimate> = None;
+        let given = given_start.map(|s| (hyps.len(), s));
+        let starts = hyps
+            .iter()
+            .take(n_icp)
+            .map(|h| h.pose)
+            .enumerate()
+            .chain(given)
+            .flat_map(|(hi, pose)| {
+                std::iter::once((hi, pose))
+                    .chain(p.twins.iter().map(move |tw| (hi, pose.compose(tw))))
+            });
+        for (hi, start) in starts {
+            let (options, icp_res) = self.start_options(filtered, start)?;
+            for (pose, rmse, frac) in options {
+                let kw: Vec<Vector3<f64>> = self.model_kps.iter().map(|o| pose.apply(o)).collect();
+                let (_, un) = field.pose_uncertainty(&kw);
+                let conf = confidence(un, rmse, frac, &p.weights);
+                if best.as_ref().is_none_or(|b| conf > b.confidence) {
+                    best = Some(ObjectEstimate {
+                        detections: g.detections.clone(),
+                        centre: g.centre,
+                        pose,
+                        confidence: conf,
+                        uncertainty: un,
+                        rmse,
+                        inlier_fraction: frac,
+                        icp: icp_res.clone(),
+                        chosen: hi,
+                        hypotheses: Vec::new(),
+                        cloud_points: cloud.points.len(),
+                        cloud_filtered: filtered.len(),
+                    });
+                }
+            }
+        }
+        Ok(best)
+    }
+
+    /// The options (pose, rmse, inlier fraction) one start gives, with its ICP result: the ICP
+    /// pose, and the start itself when ICP did not succeed (a failed ICP may have wandered off a
+    /// good start).
+    fn start_options(&self, filtered: &[Vector3<f64>], start: Pose) -> Result<StartOptions> {
+        let (model, p) = (self.model, self.p);
+        let mut options: Vec<(Pose, f64, f64)> = Vec::new();
+        let mut icp_res = None;
+        if filtered.is_empty() {
+            options.push((start, f64::INFINITY, 0.0));
+        } else {
+            let r = icp(model, filtered, &start, &p.icp)?;
+            options.push((r.pose, r.rmse, r.inlier_fraction));
+            if !r.success {
+                let (rmse, frac) = icp_stats(model, filtered, &start, &p.icp);
+                options.push((start, rmse, frac));
+            }
+            icp_res = Some(r);
+        }
+        Ok((options, icp_res))
+    }
+}
+
+/// A start's options (pose, rmse, inlier fraction) and its ICP result (None without a cloud).
+type StartOptions = (Vec<(Pose, f64, f64)>, Option<IcpResult>);
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::fusion::{associate, to_world, Candidate};
-    use crate::geom::Rng;
+    use crate::geom::transform::Rng;
     use crate::metrics::{add, re, te};
-    use crate::ransac::ransac;
+    use crate::pose::associate::associate;
+    use crate::pose::fusion::{to_world, Candidate};
+    use crate::pose::ransac::ransac;
     use crate::synth;
 
     fn ransac_of_scene(

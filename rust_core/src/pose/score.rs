@@ -182,7 +182,7 @@ pub fn fit_weights(samples: &[Sample], target_precision: f64) -> Result<FitResul
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::geom::Rng;
+    use crate::geom::transform::Rng;
 
     #[test]
     fn confidence_decreases_with_every_term() {

@@ -3,7 +3,7 @@
 //! point that projects to (u, v)). `T_w2c` maps world to camera: `x_c = R_w2c·x_w + t_w2c`.
 
 use crate::error::{CoreError, Result};
-use crate::geom::{check_pose, Pose};
+use crate::geom::transform::{check_pose, Pose};
 use nalgebra::{Matrix3, Vector2, Vector3};
 
 #[derive(Debug, Clone, PartialEq)]
@@ -138,7 +138,7 @@ pub fn depth_to_world(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::geom::Rng;
+    use crate::geom::transform::Rng;
 
     pub(crate) fn test_camera(rng: &mut Rng) -> Camera {
         let k = Matrix3::new(600.0, 0.0, 320.0, 0.0, 610.0, 240.0, 0.0, 0.0, 1.0);

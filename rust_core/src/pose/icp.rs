@@ -8,8 +8,8 @@
 //! shrinks as the alignment improves make the estimate robust to residual outliers.
 
 use crate::error::{CoreError, Result};
-use crate::geom::{check_finite, check_pose, exp_so3, Pose};
-use crate::kdtree::KdTree3;
+use crate::geom::kdtree::KdTree3;
+use crate::geom::transform::{check_finite, check_pose, exp_so3, Pose};
 use nalgebra::{Matrix6, Vector3, Vector6};
 use rayon::prelude::*;
 
@@ -470,7 +470,7 @@ pub fn icp(
 #[cfg(test)]
 pub(crate) mod tests {
     use super::*;
-    use crate::geom::{axis_angle, Rng};
+    use crate::geom::transform::{axis_angle, Rng};
     use crate::metrics::add;
 
     /// An asymmetric "bracket": three boxes, surfaces sampled on a jittered grid, with exact

@@ -145,7 +145,7 @@ fn build(points: &[[f64; 3]], ids: &mut [u32], start: usize, nodes: &mut Vec<Nod
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::geom::Rng;
+    use crate::geom::transform::Rng;
 
     #[test]
     fn matches_brute_force_with_and_without_bounds() {
