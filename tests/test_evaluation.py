@@ -4,8 +4,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from binsight.evaluate.scoring import OBJECT_COLUMNS, Tally, objects_csv, score_scene
+from binsight.evaluate.scoring import OBJECT_COLUMNS, Judge, Tally, Truth, objects_csv, score_scene
 from binsight.pose.fusion import Estimate
+
+
+def _judge(points: np.ndarray) -> Judge:
+    return Judge(points, 130.0, np.eye(4)[None], "add", 0.1, 0.3)
 
 
 def test_summary_reports_mean_and_median_error_of_correct_detections():
@@ -17,7 +21,7 @@ def test_summary_reports_mean_and_median_error_of_correct_detections():
     shifts = [np.array([dx, 0.0, 0.0]) for dx in offsets]
     est = [Estimate(np.eye(3), t + d, 0.9, 0.1, 0.5, 0.9, [0]) for t, d in zip(t_gt, shifts, strict=True)]
     tally = Tally()
-    outcomes = score_scene(tally, est, R_gt, t_gt, np.ones(4, bool), points, 130.0, np.eye(4)[None], "add", 0.1, 0.3)
+    outcomes = score_scene(tally, est, Truth(R_gt, t_gt, np.ones(4, bool)), _judge(points))
     s = tally.summary()
     assert outcomes == ["green"] * 4 and s["correct_detection_rate"] == 1.0
     assert np.allclose(s["mean_error"]["green"], [np.mean(offsets), 0.0], atol=1e-9)
@@ -35,10 +39,8 @@ def test_each_evaluated_object_gets_a_row_with_its_place_outcome_and_error():
            Estimate(np.eye(3), t_gt[1] + [30.0, 0, 0], 0.4, 0.3, 0.5, 0.9, [0])]
     tally = Tally()
     evaluated = np.array([True, True, False])
-    score_scene(tally, est, R_gt, t_gt, evaluated, points, 130.0, np.eye(4)[None], "add", 0.1, 0.3,
-                {"scene_id": 7}, np.array([4, 5, 9]))
-    score_scene(tally, [], R_gt[:1], t_gt[:1], np.ones(1, bool), points, 130.0, np.eye(4)[None], "add", 0.1, 0.3,
-                {"scene_id": 8})
+    score_scene(tally, est, Truth(R_gt, t_gt, evaluated, {"scene_id": 7}, np.array([4, 5, 9])), _judge(points))
+    score_scene(tally, [], Truth(R_gt[:1], t_gt[:1], np.ones(1, bool), {"scene_id": 8}), _judge(points))
     rows = [dict(zip(OBJECT_COLUMNS, line.split(","), strict=True))
             for line in objects_csv({"ours": tally}).splitlines()[1:]]
     assert [(r["scene_id"], r["gt_index"], r["outcome"]) for r in rows] == [
@@ -58,8 +60,8 @@ def test_figures_split_by_how_each_evaluated_part_lies():
     est = [Estimate(np.eye(3), t_gt[0] + [1.0, 0, 0], 0.9, 0.1, 0.5, 0.9, [0]),
            Estimate(np.eye(3), t_gt[1] + [3.0, 0, 0], 0.8, 0.1, 0.5, 0.9, [0])]
     tally = Tally()
-    score_scene(tally, est, R_gt, t_gt, np.ones(3, bool), points, 130.0, np.eye(4)[None], "add", 0.1, 0.3,
-                {"scene_id": 1}, None, ["flat", "flat", "on edge"])
+    score_scene(tally, est, Truth(R_gt, t_gt, np.ones(3, bool), {"scene_id": 1}, None, ["flat", "flat", "on edge"]),
+                _judge(points))
     rows = [dict(zip(OBJECT_COLUMNS, line.split(","), strict=True))
             for line in objects_csv({"ours": tally}).splitlines()[1:]]
     assert [(r["rest"], r["outcome"]) for r in rows] == [("flat", "green"), ("flat", "green"), ("on edge", "red")]

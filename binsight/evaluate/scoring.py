@@ -5,6 +5,7 @@ mean errors of the correct detections, and the pooled precision-recall curve."""
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -94,40 +95,46 @@ def precision_at_recall(precision: np.ndarray, recall: np.ndarray, levels=(0.1, 
     return out
 
 
-def score_scene(
-    tally: Tally,
-    estimates: list[Estimate],
-    R_gt: np.ndarray,
-    t_gt: np.ndarray,
-    evaluated: np.ndarray,
-    model_points: np.ndarray,
-    diameter: float,
-    symmetries,
-    error_type: str,
-    correct_fraction: float,
-    coarse_fraction: float,
-    where: dict | None = None,
-    gt_index: np.ndarray | None = None,
-    rest: list[str] | None = None,
-) -> list[str]:
+@dataclass(frozen=True)
+class Judge:
+    """How estimates of one part are judged: its surface points and symmetries, and the error bounds."""
+
+    model_points: np.ndarray
+    diameter: float
+    symmetries: Any  # rust_core's symmetry spec, or None
+    error_type: str  # "add" or "adi"
+    correct_fraction: float  # of the diameter: green
+    coarse_fraction: float  # below this: yellow; above: red
+
+
+@dataclass(frozen=True)
+class Truth:
+    """The ground truth of one scene (or one view) that estimates are judged against."""
+
+    R: np.ndarray  # (G, 3, 3) model -> world
+    t: np.ndarray  # (G, 3)
+    evaluated: np.ndarray  # (G,) bool: counted in the rate
+    where: dict | None = None  # e.g. {"scene_id": 3}: each evaluated object also adds a row to tally.objects
+    gt_index: np.ndarray | None = None  # the rows' places in scene_gt (default: the same)
+    rest: list[str] | None = None  # how each lies (binsight/cad/rest.py)
+
+    def row(self, g: int) -> dict:
+        r = {**(self.where or {}), "gt_index": int(self.gt_index[g]) if self.gt_index is not None else int(g)}
+        return {**r, "rest": self.rest[g]} if self.rest is not None else r
+
+
+def score_scene(tally: Tally, estimates: list[Estimate], truth: Truth, judge: Judge) -> list[str]:
     """Adds one scene (or one view) to the tally. Returns the outcome of each estimate
-    ('green', 'yellow', 'red' or 'ignored') for drawing. With `where` (e.g. {"scene_id": 3}), each
-    evaluated ground truth also adds a row to `tally.objects`; `gt_index` maps the rows of R_gt to
-    their places in scene_gt (default: the same), `rest` gives how each lies (binsight/cad/rest.py)."""
-    n_eval = int(evaluated.sum())
+    ('green', 'yellow', 'red' or 'ignored') for drawing."""
+    n_eval = int(truth.evaluated.sum())
     tally.n_gt += n_eval
     outcomes = ["red"] * len(estimates)
-
-    def row(g: int) -> dict:
-        r = {**where, "gt_index": int(gt_index[g]) if gt_index is not None else int(g)}
-        return {**r, "rest": rest[g]} if rest is not None else r
-
     if not estimates:
         tally.outcome["red"] += n_eval
-        if where is not None:
-            tally.objects += [{**row(g), "outcome": "red"} for g in np.nonzero(evaluated)[0]]
+        if truth.where is not None:
+            tally.objects += [{**truth.row(g), "outcome": "red"} for g in np.nonzero(truth.evaluated)[0]]
         return outcomes
-    if len(R_gt) == 0:
+    if len(truth.R) == 0:
         for e in estimates:
             tally.scores.append(e.confidence)
             tally.tp.append(False)
@@ -136,34 +143,44 @@ def score_scene(
     R_est = np.array([e.R for e in estimates])
     t_est = np.array([e.t for e in estimates])
     scores = np.array([e.confidence for e in estimates])
-    ev = rust_core.evaluate_scene(R_est, t_est, scores, R_gt, t_gt, model_points, diameter, symmetries,
-                                  error_type, correct_fraction)
-    errors, matches = ev["errors"], ev["matches"]
-    matched_gt = set()
+    ev = rust_core.evaluate_scene(R_est, t_est, scores, truth.R, truth.t, judge.model_points, judge.diameter,
+                                  judge.symmetries, judge.error_type, judge.correct_fraction)
+    _tally_estimates(tally, outcomes, scores, ev["errors"], ev["matches"], truth, judge)
+    _tally_truth(tally, estimates, R_est, t_est, ev["errors"], ev["matches"], truth, judge)
+    return outcomes
+
+
+def _tally_estimates(tally: Tally, outcomes: list[str], scores: np.ndarray, errors: np.ndarray, matches: np.ndarray,
+                     truth: Truth, judge: Judge) -> None:
+    """Each estimate's outcome and its point on the precision-recall curve."""
     for i, g in enumerate(matches):
-        if g >= 0 and not evaluated[g]:
+        if g >= 0 and not truth.evaluated[g]:
             outcomes[i] = "ignored"  # an estimate of an object outside the evaluated set: not counted
             continue
         tally.scores.append(float(scores[i]))
         tally.tp.append(bool(g >= 0))
         if g >= 0:
-            matched_gt.add(int(g))
             outcomes[i] = "green"
-        elif errors[i].min() < coarse_fraction * diameter:
+        elif errors[i].min() < judge.coarse_fraction * judge.diameter:
             outcomes[i] = "yellow"
-    for g in np.nonzero(evaluated)[0]:
+
+
+def _tally_truth(tally: Tally, estimates: list[Estimate], R_est: np.ndarray, t_est: np.ndarray, errors: np.ndarray,
+                 matches: np.ndarray, truth: Truth, judge: Judge) -> None:
+    """Each evaluated object's outcome: its match (green), else the closest estimate (yellow / red)."""
+    matched_gt = {int(g) for i, g in enumerate(matches) if g >= 0 and truth.evaluated[g]}
+    for g in np.nonzero(truth.evaluated)[0]:
         if g in matched_gt:
             i = int(np.nonzero(matches == g)[0][0])
             kind = "green"
         else:
             i = int(np.argmin(errors[:, g]))
-            kind = "yellow" if errors[i, g] < coarse_fraction * diameter else "red"
+            kind = "yellow" if errors[i, g] < judge.coarse_fraction * judge.diameter else "red"
         tally.outcome[kind] += 1
-        pe = rust_core.pose_errors(R_est[i], t_est[i], R_gt[g], t_gt[g], model_points, symmetries)
+        pe = rust_core.pose_errors(R_est[i], t_est[i], truth.R[g], truth.t[g], judge.model_points, judge.symmetries)
         tally.errors[kind].append((pe["te_sym"], pe["re_sym"]))
         tally.uncertainty[kind].append(estimates[i].uncertainty)
-        if where is not None:
-            tally.objects.append({**row(g), "outcome": kind, "te_mm": float(pe["te_sym"]),
+        if truth.where is not None:
+            tally.objects.append({**truth.row(g), "outcome": kind, "te_mm": float(pe["te_sym"]),
                                   "re_deg": float(pe["re_sym"]), "confidence": float(estimates[i].confidence),
                                   "uncertainty": float(estimates[i].uncertainty)})
-    return outcomes

@@ -306,6 +306,32 @@ def _validate_detector(model, data: ds.DetectorData, idx, cfg: TrainConfig, devi
     return m.result()
 
 
+@dataclass
+class _Run:
+    """One training run in progress: its folder, its checkpoint state and what each step needs."""
+
+    run: Path
+    state: dict[str, Any]
+    models: dict[str, torch.nn.Module]
+    cfg: TrainConfig
+    prep: Any  # dataset.prepare's result
+    device: torch.device
+    dtype: torch.dtype | None
+    cl: bool
+    log: Callable[[str], None]
+    on_step: Callable[[str, int], None] | None
+
+    def snapshot(self, opt, sched) -> None:
+        state = self.state
+        state["models"] = {
+            k: {n: t.detach().cpu().clone() for n, t in m.state_dict().items()} for k, m in self.models.items()
+        }
+        state["optimizer"] = opt.state_dict() if opt is not None else None
+        state["scheduler"] = sched.state_dict() if sched is not None else None
+        state["rng"] = {"torch": torch.get_rng_state(), "numpy": np.random.get_state(), "python": random.getstate()}
+        save_checkpoint(self.run, state)
+
+
 def train(
     data_dir: str | Path,
     run_dir: str | Path,
@@ -324,21 +350,38 @@ def train(
         raise BinsightError("dataset folder not found", file=data_dir)
     if init is not None and resume:
         raise BinsightError("--init starts a new run; a resumed run continues from its own checkpoint", file=run)
-    state: dict[str, Any] | None = None
-    if resume:
-        state = load_checkpoint(run)
-        saved = Config.model_validate(state["config"])
-        if config is not None:
-            diff = _config_diff(config_to_dict(saved)["train"], config_to_dict(config)["train"])
-            if diff:
-                raise BinsightError("the config differs from the run's: " + "; ".join(diff), file=run / CHECKPOINT)
-            saved = config  # runtime keys (progress, threads) may change
-        config = saved
-    elif (run / CHECKPOINT).exists():
-        raise BinsightError("already holds a checkpoint: pass --resume or choose another --out", file=run)
-    assert config is not None
-    cfg = config.train
+    config, state = _config_and_state(run, config, resume)
+    tr = _start(data_dir, run, config, state, init, on_step, log)
+    with _Signals() as sig:
+        for si, name in enumerate(STAGES):
+            if si >= tr.state["stage"]:
+                _train_stage(tr, si, name, sig)
+    tr.state["finished"] = True
+    tr.snapshot(None, None)
+    return tr.state
 
+
+def _config_and_state(run: Path, config: Config | None, resume: bool) -> tuple[Config, dict[str, Any] | None]:
+    """The run's config and, on resume, its checkpoint state (refused if the config differs)."""
+    if not resume:
+        if (run / CHECKPOINT).exists():
+            raise BinsightError("already holds a checkpoint: pass --resume or choose another --out", file=run)
+        assert config is not None
+        return config, None
+    state = load_checkpoint(run)
+    saved = Config.model_validate(state["config"])
+    if config is not None:
+        diff = _config_diff(config_to_dict(saved)["train"], config_to_dict(config)["train"])
+        if diff:
+            raise BinsightError("the config differs from the run's: " + "; ".join(diff), file=run / CHECKPOINT)
+        saved = config  # runtime keys (progress, threads) may change
+    return saved, state
+
+
+def _start(data_dir: Path, run: Path, config: Config, state: dict[str, Any] | None, init: str | Path | None,
+           on_step, log) -> _Run:
+    """Data, device and networks of the run, fresh (or from `init`'s weights) or restored from its state."""
+    cfg = config.train
     torch.set_num_threads(cfg.num_threads or os.cpu_count() or 1)
     device = pick_device(cfg)
     dtype = pick_precision(cfg, device)
@@ -356,22 +399,7 @@ def train(
         f"{torch.get_num_threads()} threads"
     )
     if state is None:
-        state = {
-            "version": 1,
-            "config": config_to_dict(config),
-            "dataset_hash": prep.dataset_hash,
-            "data_dir": str(data_dir.resolve()),
-            "object": prep.obj.__dict__ | {"keypoints": prep.obj.keypoints.tolist()},
-            "split": {"train_scenes": prep.train_scenes, "val_scenes": prep.val_scenes},
-            "stage": 0,
-            "epoch": 0,
-            "pos": 0,
-            "global_step": 0,
-            "optimizer": None,
-            "scheduler": None,
-            "history": [],
-            "finished": False,
-        }
+        state = _new_state(config, data_dir, prep)
         if init is not None:
             state["init"] = init_from(Path(init), models, config, prep.obj)
             log(f"initialised from {init} (its step {state['init']['global_step']})")
@@ -387,90 +415,106 @@ def train(
         m.to(device)
         if cl:
             m.to(memory_format=torch.channels_last)
+    return _Run(run, state, models, cfg, prep, device, dtype, cl, log, on_step)
 
-    def snapshot(opt, sched) -> None:
-        state["models"] = {
-            k: {n: t.detach().cpu().clone() for n, t in m.state_dict().items()} for k, m in models.items()
-        }
-        state["optimizer"] = opt.state_dict() if opt is not None else None
-        state["scheduler"] = sched.state_dict() if sched is not None else None
-        state["rng"] = {"torch": torch.get_rng_state(), "numpy": np.random.get_state(), "python": random.getstate()}
-        save_checkpoint(run, state)
 
-    with _Signals() as sig:
-        for si, name in enumerate(STAGES):
-            if si < state["stage"]:
-                continue
-            sc: StageConfig = getattr(cfg, name)
-            data = prep.kp_data if name == "keypoints" else prep.det_data
-            items = data.patches if name == "keypoints" else data.images
-            tr_idx, va_idx = _indices(items, prep.train_scenes), _indices(items, prep.val_scenes)
-            if sc.epochs == 0 or len(tr_idx) == 0:
-                log(f"{name}: skipped ({'0 epochs' if sc.epochs == 0 else 'no training data'})")
-                state.update(stage=si + 1, epoch=0, pos=0, optimizer=None, scheduler=None)
-                continue
-            model = models[name]
-            bs = min(sc.batch_size, len(tr_idx))
-            steps = len(tr_idx) // bs
-            opt = torch.optim.AdamW(model.parameters(), lr=sc.lr, weight_decay=sc.weight_decay)
-            sched = torch.optim.lr_scheduler.LambdaLR(opt, lr_lambda(sc, steps * sc.epochs))
-            if state["optimizer"] is not None:
-                opt.load_state_dict(state["optimizer"])
-                sched.load_state_dict(state["scheduler"])
-            loss_fn = keypoint_loss if name == "keypoints" else detector_loss
-            from tqdm import tqdm
+def _new_state(config: Config, data_dir: Path, prep) -> dict[str, Any]:
+    return {
+        "version": 1,
+        "config": config_to_dict(config),
+        "dataset_hash": prep.dataset_hash,
+        "data_dir": str(data_dir.resolve()),
+        "object": prep.obj.__dict__ | {"keypoints": prep.obj.keypoints.tolist()},
+        "split": {"train_scenes": prep.train_scenes, "val_scenes": prep.val_scenes},
+        "stage": 0,
+        "epoch": 0,
+        "pos": 0,
+        "global_step": 0,
+        "optimizer": None,
+        "scheduler": None,
+        "history": [],
+        "finished": False,
+    }
 
-            bar = tqdm(
-                total=steps * sc.epochs,
-                initial=state["epoch"] * steps + state["pos"],
-                desc=name,
-                unit="step",
-                disable=not cfg.progress,
-                dynamic_ncols=True,
-            )
-            model.train()
-            for epoch in range(state["epoch"], sc.epochs):
-                perm = np.random.default_rng([cfg.seed, si, epoch, 99]).permutation(tr_idx)
-                losses: list[float] = []
-                for pos in range(state["pos"], steps):
-                    t0 = time.perf_counter()
-                    chunk = perm[pos * bs : (pos + 1) * bs]
-                    batch = _to_torch(ds.stack([data.item(int(i), epoch, train=True) for i in chunk]), device, cl)
-                    losses.append(optimisation_step(model, opt, batch, loss_fn, cfg, device, dtype))
-                    sched.step()
-                    state.update(epoch=epoch, pos=pos + 1, global_step=state["global_step"] + 1)
-                    bar.update(1)
-                    bar.set_postfix(loss=f"{losses[-1]:.4f}", crops_s=f"{bs / (time.perf_counter() - t0):.1f}")
-                    if state["global_step"] % cfg.checkpoint_every == 0:
-                        snapshot(opt, sched)
-                    if on_step is not None:
-                        on_step(name, state["global_step"])
-                    if sig.caught is not None:
-                        snapshot(opt, sched)
-                        bar.close()
-                        log(f"interrupted (signal {sig.caught}): checkpoint saved to {run / CHECKPOINT}")
-                        raise TrainingInterrupted()
-                if (epoch + 1) % cfg.val_every == 0 or epoch + 1 == sc.epochs:
-                    validate = _validate_keypoints if name == "keypoints" else _validate_detector
-                    val = validate(model, data, va_idx, cfg, device, dtype, cl)
-                    # A resumed epoch only saw the losses after the resume point; both are honest means.
-                    row = {
-                        "stage": name,
-                        "epoch": epoch + 1,
-                        "step": state["global_step"],
-                        "train_loss": float(np.mean(losses)) if losses else float("nan"),
-                        "val": val,
-                    }
-                    state["history"].append(row)
-                    bar.write(
-                        f"{name} epoch {epoch + 1}/{sc.epochs}: loss {row['train_loss']:.4f} "
-                        + " ".join(f"{k} {v:.3f}" for k, v in val.items() if isinstance(v, float))
-                    )
-                    write_metrics(run, state["history"])
-                state.update(epoch=epoch + 1, pos=0)
-                snapshot(opt, sched)
+
+def _train_stage(tr: _Run, si: int, name: str, sig: _Signals) -> None:
+    """One network's epochs, from where the state says this stage stands."""
+    state, cfg, prep = tr.state, tr.cfg, tr.prep
+    sc: StageConfig = getattr(cfg, name)
+    data = prep.kp_data if name == "keypoints" else prep.det_data
+    items = data.patches if name == "keypoints" else data.images
+    tr_idx, va_idx = _indices(items, prep.train_scenes), _indices(items, prep.val_scenes)
+    if sc.epochs == 0 or len(tr_idx) == 0:
+        tr.log(f"{name}: skipped ({'0 epochs' if sc.epochs == 0 else 'no training data'})")
+        state.update(stage=si + 1, epoch=0, pos=0, optimizer=None, scheduler=None)
+        return
+    model = tr.models[name]
+    bs = min(sc.batch_size, len(tr_idx))
+    steps = len(tr_idx) // bs
+    opt = torch.optim.AdamW(model.parameters(), lr=sc.lr, weight_decay=sc.weight_decay)
+    sched = torch.optim.lr_scheduler.LambdaLR(opt, lr_lambda(sc, steps * sc.epochs))
+    if state["optimizer"] is not None:
+        opt.load_state_dict(state["optimizer"])
+        sched.load_state_dict(state["scheduler"])
+    from tqdm import tqdm
+
+    bar = tqdm(total=steps * sc.epochs, initial=state["epoch"] * steps + state["pos"], desc=name, unit="step",
+               disable=not cfg.progress, dynamic_ncols=True)
+    model.train()
+    for epoch in range(state["epoch"], sc.epochs):
+        perm = np.random.default_rng([cfg.seed, si, epoch, 99]).permutation(tr_idx)
+        losses = _train_epoch(tr, name, model, opt, sched, data, perm[: steps * bs], bs, epoch, bar, sig)
+        if (epoch + 1) % cfg.val_every == 0 or epoch + 1 == sc.epochs:
+            _validate_epoch(tr, name, model, data, va_idx, epoch, sc.epochs, losses, bar)
+        state.update(epoch=epoch + 1, pos=0)
+        tr.snapshot(opt, sched)
+    bar.close()
+    state.update(stage=si + 1, epoch=0, pos=0, optimizer=None, scheduler=None)
+
+
+def _train_epoch(tr: _Run, name: str, model, opt, sched, data, perm: np.ndarray, bs: int, epoch: int, bar,
+                 sig: _Signals) -> list[float]:
+    """The epoch's steps from the state's position; a caught signal saves a checkpoint and stops."""
+    state, cfg = tr.state, tr.cfg
+    loss_fn = keypoint_loss if name == "keypoints" else detector_loss
+    losses: list[float] = []
+    for pos in range(state["pos"], len(perm) // bs):
+        t0 = time.perf_counter()
+        chunk = perm[pos * bs : (pos + 1) * bs]
+        batch = _to_torch(ds.stack([data.item(int(i), epoch, train=True) for i in chunk]), tr.device, tr.cl)
+        losses.append(optimisation_step(model, opt, batch, loss_fn, cfg, tr.device, tr.dtype))
+        sched.step()
+        state.update(epoch=epoch, pos=pos + 1, global_step=state["global_step"] + 1)
+        bar.update(1)
+        bar.set_postfix(loss=f"{losses[-1]:.4f}", crops_s=f"{bs / (time.perf_counter() - t0):.1f}")
+        if state["global_step"] % cfg.checkpoint_every == 0:
+            tr.snapshot(opt, sched)
+        if tr.on_step is not None:
+            tr.on_step(name, state["global_step"])
+        if sig.caught is not None:
+            tr.snapshot(opt, sched)
             bar.close()
-            state.update(stage=si + 1, epoch=0, pos=0, optimizer=None, scheduler=None)
-    state["finished"] = True
-    snapshot(None, None)
-    return state
+            tr.log(f"interrupted (signal {sig.caught}): checkpoint saved to {tr.run / CHECKPOINT}")
+            raise TrainingInterrupted()
+    return losses
+
+
+def _validate_epoch(tr: _Run, name: str, model, data, va_idx, epoch: int, epochs: int, losses: list[float],
+                    bar) -> None:
+    """The validation split's metrics after an epoch, into the history and metrics.json."""
+    validate = _validate_keypoints if name == "keypoints" else _validate_detector
+    val = validate(model, data, va_idx, tr.cfg, tr.device, tr.dtype, tr.cl)
+    # A resumed epoch only saw the losses after the resume point; both are honest means.
+    row = {
+        "stage": name,
+        "epoch": epoch + 1,
+        "step": tr.state["global_step"],
+        "train_loss": float(np.mean(losses)) if losses else float("nan"),
+        "val": val,
+    }
+    tr.state["history"].append(row)
+    bar.write(
+        f"{name} epoch {epoch + 1}/{epochs}: loss {row['train_loss']:.4f} "
+        + " ".join(f"{k} {v:.3f}" for k, v in val.items() if isinstance(v, float))
+    )
+    write_metrics(tr.run, tr.state["history"])

@@ -14,6 +14,7 @@ import json
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import trimesh
@@ -24,11 +25,12 @@ from binsight.cad.model_points import eval_points
 from binsight.cad.rest import RESTS, principal_axes, rests
 from binsight.cad.twins import near_symmetry_twins
 from binsight.config.schema import Config
+from binsight.config.validate import ValidateConfig
 from binsight.evaluate.oracle import oracle_detections
-from binsight.evaluate.scoring import Tally, objects_csv, score_scene
+from binsight.evaluate.scoring import Judge, Tally, Truth, objects_csv, score_scene
 from binsight.io import atomic
 from binsight.io import bop as bop_io
-from binsight.io.bop_scene import IDEAL_DEPTH_MISSING, load_scene, scene_dirs
+from binsight.io.bop_scene import IDEAL_DEPTH_MISSING, TestScene, load_scene, scene_dirs
 from binsight.io.errors import BinsightError
 from binsight.pose.fusion import (
     Estimate,
@@ -121,6 +123,48 @@ class SceneOutcome:
     seconds: dict[str, float] = field(default_factory=dict)
 
 
+@dataclass
+class Context:
+    """What every method needs, set up once per run."""
+
+    vc: ValidateConfig
+    obj: ObjectModel
+    predictor: Any  # binsight.infer.predictor.Predictor, or None for the oracle alone
+    params: dict  # rust_core.estimate_poses's keyword arguments
+    surface: Surface
+    methods: list[str]
+
+    @property
+    def judge(self) -> Judge:
+        vc, obj = self.vc, self.obj
+        return Judge(obj.points, obj.diameter, obj.symmetries, obj.error_type, vc.correct_fraction,
+                     vc.coarse_fraction)
+
+
+@dataclass
+class SceneEstimates:
+    """Every method's estimates on one scene; single-view's per view, ours' also on its first n views."""
+
+    estimates: dict[str, list[Estimate]] = field(default_factory=dict)
+    single_view: dict[int, list[Estimate]] = field(default_factory=dict)
+    ours_by_views: dict[int, list[Estimate]] = field(default_factory=dict)
+    seconds: dict[str, float] = field(default_factory=dict)
+
+
+@dataclass
+class Totals:
+    """Pooled over the run's scenes."""
+
+    tallies: dict[str, Tally]
+    curve: dict[int, Tally] = field(default_factory=dict)
+    stage: dict[str, float] = field(
+        default_factory=lambda: dict.fromkeys(("inference", "ours", "single_view", "pose_fusion", "oracle",
+                                               "evaluation"), 0.0))
+    rows: list[dict] = field(default_factory=list)
+    scenes: list[SceneOutcome] = field(default_factory=list)
+    n_objects: int = 0
+
+
 def _views_curve(cfg_curve: list[int], n: int) -> list[int]:
     return sorted({v for v in cfg_curve if v <= n} | {n})
 
@@ -132,9 +176,37 @@ def validate(cfg: Config, data: str | Path, run: str | Path | None, out: str | P
     split = split or vc.split
     n_views = vc.views if views is None else views
     baselines = vc.baselines if baselines is None else baselines
-    predictor = None
-    keypoints = None
-    obj_id = 1
+    ctx = _context(vc, data, run, oracle_only, baselines, log)
+    dirs = _scene_dirs(data, split, vc)
+    out.mkdir(parents=True, exist_ok=True)
+    totals = Totals({m: Tally() for m in ctx.methods})
+    for sd in tqdm(dirs, desc=f"validate {split}", unit="scene"):
+        scene = load_scene(sd, n_views, ideal_depth=vc.depth == "ideal")
+        got = estimate_scene(ctx, scene)
+        t0 = time.time()
+        outcomes = score_estimates(ctx, scene, got, totals)
+        got.seconds["evaluation"] = time.time() - t0
+        for k, sec in got.seconds.items():
+            totals.stage[k] = totals.stage.get(k, 0.0) + sec
+        totals.rows += result_rows(scene, got, ctx.obj.obj_id)
+        totals.scenes.append(SceneOutcome(scene.scene_id, got.estimates, outcomes, got.seconds))
+    if not oracle_only:
+        bop_io.write_results_csv(out / "results_ours.csv", totals.rows)
+    summary = _summary(ctx, totals, split, len(dirs), n_views)
+    atomic.write_json(out / "summary.json", summary)
+    atomic.write_text(out / "objects.csv", objects_csv(totals.tallies))
+    from binsight.report.report import write_report
+
+    write_report(out, summary, totals.tallies, totals.scenes, data, split, n_views, ctx.obj, vc.report_scenes)
+    log(format_table(summary))
+    log(f"report: {out / 'index.html'}")
+    return summary
+
+
+def _context(vc: ValidateConfig, data: Path, run: str | Path | None, oracle_only: bool, baselines: bool,
+             log) -> Context:
+    """The predictor (unless the oracle runs alone), the part and the fusion's parameters."""
+    predictor, keypoints, obj_id = None, None, 1
     if not oracle_only:
         from binsight.infer.predictor import Predictor
 
@@ -144,165 +216,168 @@ def validate(cfg: Config, data: str | Path, run: str | Path | None, out: str | P
         obj_id = int(predictor.card["obj_id"])
         keypoints = np.asarray(predictor.card["keypoints_mm"], float)
     obj = load_object(data, obj_id, keypoints, vc.error)
-    dirs = scene_dirs(data, split, vc.max_scenes)
-    if vc.depth == "ideal":
-        for sd in dirs:
-            if not (sd / "depth_gt").is_dir():
-                raise BinsightError(IDEAL_DEPTH_MISSING, file=sd / "depth_gt")
-    out.mkdir(parents=True, exist_ok=True)
     params = fusion_params(vc.fusion)
-    surface = Surface.of(obj.mesh, vc.recrop.surface_points)
-    axes = principal_axes(obj.points)
     twins = near_symmetry_twins(obj.mesh, obj.diameter, vc.fusion.twin_max_fraction)
     if len(twins):
         params["twins"] = twins
         log(f"near-symmetry twins: {len(twins)} (180-degree turns within {vc.fusion.twin_max_fraction} x diameter)")
     methods = [m for m in METHODS if (m == "ours" and not oracle_only) or m == "oracle"
                or (baselines and not oracle_only and m in ("single_view", "pose_fusion"))]
-    tallies = {m: Tally() for m in methods}
-    curve: dict[int, Tally] = {}
-    stage = {k: 0.0 for k in ("inference", "ours", "single_view", "pose_fusion", "oracle", "evaluation")}
-    rows: list[dict] = []
-    scenes: list[SceneOutcome] = []
-    n_objects = 0
-    for sd in tqdm(dirs, desc=f"validate {split}", unit="scene"):
-        scene = load_scene(sd, n_views, ideal_depth=vc.depth == "ideal")
-        cams = scene.cameras()
-        V = len(scene.views)
-        evaluated = scene.evaluated(obj_id, vc.min_visib_fract)
-        n_objects += int(evaluated.sum())
-        gt_sel = scene.obj_ids == obj_id
-        R_gt, t_gt = scene.R_m2w[gt_sel], scene.t_m2w[gt_sel]
-        ev_sel = evaluated[gt_sel]
-        gt_places = np.nonzero(gt_sel)[0]
-        rest = rests(R_gt, axes)
-        rng = np.random.default_rng([vc.fusion.seed, scene.scene_id])
-        est: dict[str, list[Estimate]] = {}
-        outc: dict[str, list[str]] = {}
-        secs: dict[str, float] = {}
-        dets: list[dict] = []
-        if predictor is not None:
-            t0 = time.time()
-            for v, view in enumerate(scene.views):
-                pred = predictor.predict(scene.rgb(v), scene.depth_mm(v), view.K, view.R_w2c, view.t_w2c)
-                dets += network_detections(pred, v, vc.fusion.max_pixels_per_detection, rng)
-            secs["inference"] = time.time() - t0
-            t0 = time.time()
-            est["ours"] = _ours(predictor, scene, V, dets, obj, surface, params, vc)
-            secs["ours"] = time.time() - t0
-            for n in _views_curve(vc.views_curve, V):
-                e = est["ours"] if n == V else _ours(predictor, scene, n, dets, obj, surface, params, vc)
-                seen = (scene.visib[:n] >= vc.min_visib_fract).sum(axis=0)
-                ev_n = ((scene.obj_ids == obj_id) & (seen * 2 > n))[gt_sel]
-                score_scene(curve.setdefault(n, Tally()), _confident(e, vc.min_confidence), R_gt, t_gt, ev_n,
-                            obj.points, obj.diameter, obj.symmetries, obj.error_type, vc.correct_fraction,
-                            vc.coarse_fraction)
-        if "single_view" in methods:
-            t0 = time.time()
-            per_view = single_view(cams, dets, obj.keypoints, obj.index, obj.symmetries, params)
-            per_view = {v: _refined(e, scene, [v], obj, vc) for v, e in per_view.items()}
-            secs["single_view"] = time.time() - t0
-            t0 = time.time()
-            est["pose_fusion"] = _refined(pose_fusion(per_view, obj.diameter, vc.pose_fusion_radius_fraction),
-                                          scene, range(V), obj, vc)
-            secs["pose_fusion"] = time.time() - t0 + secs["single_view"]
-            # Single view is scored per view: the objects that view sees well.
-            for v in range(V):
-                ev_v = (scene.visib[v] >= vc.min_visib_fract)[gt_sel]
-                score_scene(tallies["single_view"], _confident(per_view[v], vc.min_confidence), R_gt, t_gt, ev_v,
-                            obj.points, obj.diameter, obj.symmetries, obj.error_type, vc.correct_fraction,
-                            vc.coarse_fraction, {"scene_id": scene.scene_id, "im_id": scene.views[v].im_id},
-                            gt_places, rest)
-        if "oracle" in methods:
-            t0 = time.time()
-            odets = []
-            for v in range(V):
-                odets += oracle_detections(scene, v, obj.keypoints, obj_id, vc.oracle,
-                                           vc.fusion.max_pixels_per_detection, vc.fusion.seed)
-            est["oracle"] = _refined(multi_view(cams, odets, obj.keypoints, obj.index, obj.symmetries, params),
-                                     scene, range(V), obj, vc)
-            secs["oracle"] = time.time() - t0
+    return Context(vc, obj, predictor, params, Surface.of(obj.mesh, vc.recrop.surface_points), methods)
+
+
+def _scene_dirs(data: Path, split: str, vc: ValidateConfig) -> list[Path]:
+    dirs = scene_dirs(data, split, vc.max_scenes)
+    if vc.depth == "ideal":
+        for sd in dirs:
+            if not (sd / "depth_gt").is_dir():
+                raise BinsightError(IDEAL_DEPTH_MISSING, file=sd / "depth_gt")
+    return dirs
+
+
+def estimate_scene(ctx: Context, scene: TestScene) -> SceneEstimates:
+    """Every method of the run on one scene, on the same detections."""
+    got = SceneEstimates()
+    dets: list[dict] = []
+    if ctx.predictor is not None:
+        dets = _network_estimates(ctx, scene, got)
+    if "single_view" in ctx.methods:
+        _baseline_estimates(ctx, scene, dets, got)
+    if "oracle" in ctx.methods:
         t0 = time.time()
-        for m in ("ours", "pose_fusion", "oracle"):
-            if m in est:
-                outc[m] = score_scene(tallies[m], _confident(est[m], vc.min_confidence), R_gt, t_gt, ev_sel,
-                                      obj.points, obj.diameter, obj.symmetries, obj.error_type, vc.correct_fraction,
-                                      vc.coarse_fraction, {"scene_id": scene.scene_id}, gt_places, rest)
-        secs["evaluation"] = time.time() - t0
-        for k, s in secs.items():
-            stage[k] = stage.get(k, 0.0) + s
-        for e in est.get("ours", []):
-            for view in scene.views:
-                R = view.R_w2c @ e.R
-                t = view.R_w2c @ e.t + view.t_w2c
-                took = secs.get("inference", 0.0) + secs.get("ours", 0.0)
-                rows.append({"scene_id": scene.scene_id, "im_id": view.im_id, "obj_id": obj_id,
-                             "score": e.confidence, "R": R, "t": t, "time": took})
-        scenes.append(SceneOutcome(scene.scene_id, est, outc, secs))
-    if not oracle_only:
-        bop_io.write_results_csv(out / "results_ours.csv", rows)
-    summary = {
-        "obj_id": obj_id,
+        vc, obj = ctx.vc, ctx.obj
+        odets = []
+        for v in range(len(scene.views)):
+            odets += oracle_detections(scene, v, obj.keypoints, obj.obj_id, vc.oracle,
+                                       vc.fusion.max_pixels_per_detection, vc.fusion.seed)
+        got.estimates["oracle"] = _refined(
+            multi_view(scene.cameras(), odets, obj.keypoints, obj.index, obj.symmetries, ctx.params), scene,
+            range(len(scene.views)), ctx)
+        got.seconds["oracle"] = time.time() - t0
+    return got
+
+
+def _network_estimates(ctx: Context, scene: TestScene, got: SceneEstimates) -> list[dict]:
+    """The network on every view, then ours on all views and on the views curve's first n; returns the
+    detections for the baselines."""
+    vc, V = ctx.vc, len(scene.views)
+    rng = np.random.default_rng([vc.fusion.seed, scene.scene_id])
+    t0 = time.time()
+    dets: list[dict] = []
+    for v, view in enumerate(scene.views):
+        pred = ctx.predictor.predict(scene.rgb(v), scene.depth_mm(v), view.K, view.R_w2c, view.t_w2c)
+        dets += network_detections(pred, v, vc.fusion.max_pixels_per_detection, rng)
+    got.seconds["inference"] = time.time() - t0
+    t0 = time.time()
+    got.estimates["ours"] = _ours(ctx, scene, V, dets)
+    got.seconds["ours"] = time.time() - t0
+    for n in _views_curve(vc.views_curve, V):
+        got.ours_by_views[n] = got.estimates["ours"] if n == V else _ours(ctx, scene, n, dets)
+    return dets
+
+
+def _baseline_estimates(ctx: Context, scene: TestScene, dets: list[dict], got: SceneEstimates) -> None:
+    """Single-view (each view alone) and pose-level fusion of the single-view poses."""
+    obj, vc, V = ctx.obj, ctx.vc, len(scene.views)
+    t0 = time.time()
+    per_view = single_view(scene.cameras(), dets, obj.keypoints, obj.index, obj.symmetries, ctx.params)
+    got.single_view = {v: _refined(e, scene, [v], ctx) for v, e in per_view.items()}
+    got.seconds["single_view"] = time.time() - t0
+    t0 = time.time()
+    got.estimates["pose_fusion"] = _refined(
+        pose_fusion(got.single_view, obj.diameter, vc.pose_fusion_radius_fraction), scene, range(V), ctx)
+    got.seconds["pose_fusion"] = time.time() - t0 + got.seconds["single_view"]
+
+
+def score_estimates(ctx: Context, scene: TestScene, got: SceneEstimates, totals: Totals) -> dict[str, list[str]]:
+    """Adds the scene to every method's tally; returns each estimate's outcome per multi-view method."""
+    vc, obj_id = ctx.vc, ctx.obj.obj_id
+    judge, gt_sel = ctx.judge, scene.obj_ids == ctx.obj.obj_id
+    R_gt, t_gt = scene.R_m2w[gt_sel], scene.t_m2w[gt_sel]
+    evaluated = scene.evaluated(obj_id, vc.min_visib_fract)
+    totals.n_objects += int(evaluated.sum())
+    gt_places, rest = np.nonzero(gt_sel)[0], rests(R_gt, principal_axes(ctx.obj.points))
+    for n, e in got.ours_by_views.items():
+        seen = (scene.visib[:n] >= vc.min_visib_fract).sum(axis=0)
+        ev_n = ((scene.obj_ids == obj_id) & (seen * 2 > n))[gt_sel]
+        score_scene(totals.curve.setdefault(n, Tally()), _confident(e, vc.min_confidence), Truth(R_gt, t_gt, ev_n),
+                    judge)
+    for v, e in got.single_view.items():  # single view is scored per view: the objects that view sees well
+        ev_v = (scene.visib[v] >= vc.min_visib_fract)[gt_sel]
+        where = {"scene_id": scene.scene_id, "im_id": scene.views[v].im_id}
+        score_scene(totals.tallies["single_view"], _confident(e, vc.min_confidence),
+                    Truth(R_gt, t_gt, ev_v, where, gt_places, rest), judge)
+    truth = Truth(R_gt, t_gt, evaluated[gt_sel], {"scene_id": scene.scene_id}, gt_places, rest)
+    return {m: score_scene(totals.tallies[m], _confident(got.estimates[m], vc.min_confidence), truth, judge)
+            for m in ("ours", "pose_fusion", "oracle") if m in got.estimates}
+
+
+def result_rows(scene: TestScene, got: SceneEstimates, obj_id: int) -> list[dict]:
+    """Ours' estimates as BOP results rows, one per estimate and image, in each image's camera frame."""
+    took = got.seconds.get("inference", 0.0) + got.seconds.get("ours", 0.0)
+    rows = []
+    for e in got.estimates.get("ours", []):
+        for view in scene.views:
+            rows.append({"scene_id": scene.scene_id, "im_id": view.im_id, "obj_id": obj_id, "score": e.confidence,
+                         "R": view.R_w2c @ e.R, "t": view.R_w2c @ e.t + view.t_w2c, "time": took})
+    return rows
+
+
+def _summary(ctx: Context, totals: Totals, split: str, n_scenes: int, n_views: int) -> dict:
+    vc, obj = ctx.vc, ctx.obj
+    return {
+        "obj_id": obj.obj_id,
         "diameter_mm": obj.diameter,
         "error": obj.error_type,
         "split": split,
-        "scenes": len(dirs),
+        "scenes": n_scenes,
         "views": n_views or "all",
         "depth": vc.depth,
         "depth_refine": vc.depth_refine.enabled,
-        "evaluated_objects": n_objects,
-        "methods": {m: tallies[m].summary() for m in methods},
-        "views_curve": {str(n): t.summary()["correct_detection_rate"] for n, t in sorted(curve.items())},
-        "seconds": stage,
+        "evaluated_objects": totals.n_objects,
+        "methods": {m: totals.tallies[m].summary() for m in ctx.methods},
+        "views_curve": {str(n): t.summary()["correct_detection_rate"] for n, t in sorted(totals.curve.items())},
+        "seconds": totals.stage,
     }
-    atomic.write_json(out / "summary.json", summary)
-    atomic.write_text(out / "objects.csv", objects_csv(tallies))
-    from binsight.report.report import write_report
-
-    write_report(out, summary, tallies, scenes, data, split, n_views, obj, vc.report_scenes)
-    log(format_table(summary))
-    log(f"report: {out / 'index.html'}")
-    return summary
 
 
-def _ours(predictor, scene, n: int, dets: list[dict], obj: ObjectModel, surface: Surface, params: dict,
-          vc) -> list[Estimate]:
+def _ours(ctx: Context, scene: TestScene, n: int, dets: list[dict]) -> list[Estimate]:
     """Ours on the scene's first n views: keypoint-level fusion, then (if enabled) the re-crop pass and
     the depth refinement."""
+    obj = ctx.obj
     cams = scene.cameras()[:n]
     sub = [d for d in dets if d["view"] < n]
-    est = multi_view(cams, sub, obj.keypoints, obj.index, obj.symmetries, params)
-    rc = vc.recrop
-    if rc.enabled and est:
-        est = _recropped(predictor, scene, n, cams, sub, est, obj, surface, params, vc)
-    return _refined(est, scene, range(n), obj, vc)
+    est = multi_view(cams, sub, obj.keypoints, obj.index, obj.symmetries, ctx.params)
+    if ctx.vc.recrop.enabled and est:
+        est = _recropped(ctx, scene, n, cams, sub, est)
+    return _refined(est, scene, range(n), ctx)
 
 
-def _refined(est: list[Estimate], scene, views, obj: ObjectModel, vc) -> list[Estimate]:
+def _refined(est: list[Estimate], scene: TestScene, views, ctx: Context) -> list[Estimate]:
     """The methods' last step: depth refinement on the views the method used."""
-    dr = vc.depth_refine
+    dr, obj = ctx.vc.depth_refine, ctx.obj
     views = list(views)
     grays = [scene.gray(v) for v in views] if dr.enabled and dr.edge_weight > 0 and est else None
     return depth_refined(est, [scene.cameras()[v] for v in views], [scene.depth_mm(v) for v in views], grays,
-                         obj.mesh.vertices, obj.mesh.faces, vc.depth_refine, obj.diameter)
+                         obj.mesh.vertices, obj.mesh.faces, dr, obj.diameter)
 
 
-def _recropped(predictor, scene, n: int, cams: list[dict], sub: list[dict], est: list[Estimate], obj: ObjectModel,
-               surface: Surface, params: dict, vc) -> list[Estimate]:
+def _recropped(ctx: Context, scene: TestScene, n: int, cams: list[dict], sub: list[dict],
+               est: list[Estimate]) -> list[Estimate]:
     """The second pass: re-crops where the group has no detection, fused again; duplicates dropped."""
-    rc = vc.recrop
-    boxes = recrop_boxes(est, scene.views[:n], scene.depth_mm, surface, rc, obj.diameter)
+    rc, vc, obj = ctx.vc.recrop, ctx.vc, ctx.obj
+    boxes = recrop_boxes(est, scene.views[:n], scene.depth_mm, ctx.surface, rc, obj.diameter)
     rng = np.random.default_rng([vc.fusion.seed, scene.scene_id, n])
     recrops: dict[int, list[dict]] = {}
     for v, owned in sorted(boxes.items()):
         view = scene.views[v]
-        pred = predictor.predict(scene.rgb(v), scene.depth_mm(v), view.K, view.R_w2c, view.t_w2c,
-                                 boxes=np.array([b for _, b in owned]))
+        pred = ctx.predictor.predict(scene.rgb(v), scene.depth_mm(v), view.K, view.R_w2c, view.t_w2c,
+                                     boxes=np.array([b for _, b in owned]))
         # network_detections drops crops that cast no votes, so the estimate travels with each crop.
         for (i, _), d in zip(owned, pred["detections"], strict=True):
             for nd in network_detections({"detections": [d]}, v, vc.fusion.max_pixels_per_detection, rng):
                 recrops.setdefault(i, []).append(nd)
-    est = refine(cams, sub, est, recrops, obj.keypoints, obj.index, obj.symmetries, params)
+    est = refine(cams, sub, est, recrops, obj.keypoints, obj.index, obj.symmetries, ctx.params)
     return suppress_duplicates(est, rc.duplicate_radius_fraction * obj.diameter)
 
 
