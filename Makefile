@@ -47,6 +47,7 @@ $(STAMPS)/ext: $(STAMPS)/deps $(RUST_SRC) pyproject.toml
 lint: $(STAMPS)/ext
 	$(VENV)/bin/ruff check binsight tests bench
 	$(VENV)/bin/lint-imports
+	$(PY) -m mypy.stubtest rust_core --allowlist rust_core.stubtest-allowlist
 	cargo fmt --all -- --check
 	cargo clippy --all-targets -- -D warnings
 	cargo clippy --features python -- -D warnings

@@ -76,7 +76,7 @@ def main() -> int:
     vc = load_config(args.config, args.sets).validation
     obj = load_object(Path(args.data), 1, None, vc.error)
     f = fusion_params(vc.fusion)
-    icp = {k: f[k] for k in ("max_corr_dist", "max_points", "coarse_points")}
+    icp = {k: getattr(f, k) for k in ("max_corr_dist", "max_points", "coarse_points")}
     sources = {
         "sensor depth": lambda sc, v: sc.depth_mm(v),
         "ideal depth": lambda sc, v: bop_io.read_exr(bop_io.depth_gt_path(sc.dir, sc.views[v].im_id)),
@@ -98,17 +98,18 @@ def main() -> int:
         for name, depth_of in sources.items():
             views = refine_views(sc.cameras(), [depth_of(sc, v) for v in range(len(sc.views))],
                                  [sc.gray(v) for v in range(len(sc.views))])
-            refined = rust_core.refine_depth(views, *mesh, truths, **refine)
+            refined = rust_core.refine_depth(views, *mesh, truths, refine)
             if name == "sensor depth" and offsets:
                 # How well the stereo sees each part: the plain refinement's pixels from the truth (the
                 # same whatever the search settings).
-                plain = rust_core.refine_depth(views, *mesh, truths, **{**refine, "search_steps": 0})
+                no_search = depth_refine_params(vc.depth_refine.model_copy(update={"search_steps": 0}))
+                plain = rust_core.refine_depth(views, *mesh, truths, no_search)
                 seen = {int(g): r["pixels"] if r["success"] else 0 for g, r in zip(evaluated, plain, strict=True)}
                 chosen = [int(g) for g in evaluated if seen[int(g)] < args.below]
                 for mm, deg in offsets:
                     starts = [s for g in chosen for s in offset_starts(
                         sc.R_m2w[g], sc.t_m2w[g], centre, mm, deg, args.draws, [sc.scene_id, g])]
-                    ends = rust_core.refine_depth(views, *mesh, starts, **refine) if starts else []
+                    ends = rust_core.refine_depth(views, *mesh, starts, refine) if starts else []
                     for i, end in enumerate(ends):
                         g = chosen[i // args.draws]
                         e = rust_core.pose_errors(end["R"], end["t"], sc.R_m2w[g], sc.t_m2w[g], obj.points,

@@ -36,6 +36,7 @@ def main() -> int:
     p, n = bracket(13000, seed=0)
     kps = fps_keypoints(p)
     index = rust_core.ModelIndex(p, n)
+    params = rust_core.PoseParams(iterations=300, seed=0)  # RANSAC's own 300, as docs/benchmarks.md measured
     poses = [
         gt_pose(0.9 * i, [(i - (args.objects - 1) / 2) * 120.0, 15.0 * (i % 2), 20.0]) for i in range(args.objects)
     ]
@@ -51,7 +52,7 @@ def main() -> int:
         n_cand = sum(d["candidates"].shape[0] * d["candidates"].shape[1] for d in dets)
         _, ms_parse = timed(lambda cams=cams, dets=dets: rust_core.associate_detections(cams, dets), args.repeats)
         out, ms = timed(
-            lambda cams=cams, dets=dets: rust_core.estimate_poses(cams, dets, kps, index, seed=0), args.repeats
+            lambda cams=cams, dets=dets: rust_core.estimate_poses(cams, dets, kps, index, params=params), args.repeats
         )
         errs = [min(add_error(o["R"], o["t"], Rg, tg, p) for o in out) for Rg, tg in poses]
         rerr = [min(rot_err_deg(o["R"], Rg) for o in out) for Rg, _ in poses]

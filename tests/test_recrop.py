@@ -54,7 +54,7 @@ def test_refine_fuses_a_group_with_the_views_it_missed(model):
     cams = cameras(8, tg)
     dets = detections(cams, p, n, kps, [(Rg, tg)], seed=3, outliers=0.5, sigma_px=6.0)
     index = rust_core.ModelIndex(p, n)
-    params = {"seed": 0}
+    params = rust_core.PoseParams(iterations=300, seed=0)  # RANSAC's own 300: a small scene
     first_dets = [d for d in dets if d["view"] < 2]  # the detector found the part in two views only
     (e,) = multi_view(cams, first_dets, kps, index, None, params)
     assert e.views == [0, 1]

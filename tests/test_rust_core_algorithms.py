@@ -10,6 +10,16 @@ import rust_core
 
 DTYPES = [np.float32, np.float64]
 
+def _pose(**kw) -> rust_core.PoseParams:
+    """PoseParams with RANSAC's own 300 iterations (these tests' scenes are small), then `kw`."""
+    return rust_core.PoseParams(**{"iterations": 300, **kw})
+
+
+def _refine(**kw) -> rust_core.DepthRefineParams:
+    """The plain refinement (depth only, 4 iterations), then `kw`."""
+    return rust_core.DepthRefineParams.depth_only(**kw)
+
+
 
 def as_dtype(obj, dtype):
     """The same scene with every float array in `dtype`."""
@@ -178,18 +188,18 @@ def test_ransac_recovers_the_pose_deterministically(model, dtype):
     cams = cameras(8, tg)
     dets = as_dtype(detections(cams, p, n, kps, [(Rg, tg)], seed=3, pixels=100), dtype)
     cams = as_dtype(cams, dtype)
-    hyps = rust_core.ransac_pose(cams, dets, list(range(8)), kps.astype(dtype), seed=7)
+    hyps = rust_core.ransac_pose(cams, dets, list(range(8)), kps.astype(dtype), params=_pose(seed=7))
     assert 1 <= len(hyps) <= 5
     best = hyps[0]
     assert np.linalg.norm(best["t"] - tg) <= 0.2 and rot_err_deg(best["R"], Rg) <= 0.5
-    again = rust_core.ransac_pose(cams, dets, list(range(8)), kps.astype(dtype), seed=7)
+    again = rust_core.ransac_pose(cams, dets, list(range(8)), kps.astype(dtype), params=_pose(seed=7))
     assert np.array_equal(again[0]["R"], best["R"]) and again[0]["score"] == best["score"]
     # Only one view still gives a pose.
-    one = rust_core.ransac_pose(cams, dets[:1], [0], kps)
+    one = rust_core.ransac_pose(cams, dets[:1], [0], kps, params=_pose())
     assert len(one) >= 1
     # No candidates: no pose, no exception.
     empty = [dict(d, candidates=np.zeros((0, len(kps), 3)), points=np.zeros((0, 3)), pixels=np.zeros(0)) for d in dets]
-    assert rust_core.ransac_pose(cams, empty, list(range(8)), kps) == []
+    assert rust_core.ransac_pose(cams, empty, list(range(8)), kps, params=_pose()) == []
 
 
 @pytest.mark.parametrize("dtype", DTYPES)
@@ -199,7 +209,8 @@ def test_estimate_poses_finds_both_objects(model, dtype):
     cams = cameras(8, np.array([0, 0, 20.0]))
     dets = detections(cams, p, n, kps, poses, seed=1)
     index = rust_core.ModelIndex(p, n)
-    out = rust_core.estimate_poses(as_dtype(cams, dtype), as_dtype(dets, dtype), kps.astype(dtype), index, seed=1)
+    out = rust_core.estimate_poses(as_dtype(cams, dtype), as_dtype(dets, dtype), kps.astype(dtype), index,
+                                   params=_pose(seed=1))
     assert len(out) == 2
     for Rg, tg in poses:
         assert min(add_error(o["R"], o["t"], Rg, tg, p) for o in out) < 0.1
@@ -220,15 +231,15 @@ def test_estimate_poses_twins_only_add_starts(model, dtype):
     cams = cameras(8, np.array([0, 0, 20.0]))
     dets = detections(cams, p, n, kps, poses, seed=1)
     index = rust_core.ModelIndex(p, n)
-    base = rust_core.estimate_poses(cams, dets, kps, index, seed=1)
+    base = rust_core.estimate_poses(cams, dets, kps, index, params=_pose(seed=1))
     twins = np.stack([np.eye(4), half_turn(np.array([1.0, 0.0, 0.0]))]).astype(dtype)
-    out = rust_core.estimate_poses(cams, dets, kps, index, seed=1, twins=twins)
+    out = rust_core.estimate_poses(cams, dets, kps, index, params=_pose(seed=1), twins=twins)
     assert len(out) == len(base) == 2
     for a, b in zip(sorted(base, key=lambda o: o["t"][0]), sorted(out, key=lambda o: o["t"][0]), strict=True):
         np.testing.assert_allclose(a["R"], b["R"], atol=1e-9)
         assert a["confidence"] == pytest.approx(b["confidence"])
     with pytest.raises(ValueError):
-        rust_core.estimate_poses(cams, dets, kps, index, twins=np.ones((1, 3, 3)))
+        rust_core.estimate_poses(cams, dets, kps, index, params=_pose(), twins=np.ones((1, 3, 3)))
 
 
 def test_estimate_poses_accepts_flat_candidates_and_rejects_bad_input(model):
@@ -249,20 +260,20 @@ def test_estimate_poses_accepts_flat_candidates_and_rejects_bad_input(model):
             )
         )
     index = rust_core.ModelIndex(p, n)
-    out = rust_core.estimate_poses(cams, flat, kps, index)
+    out = rust_core.estimate_poses(cams, flat, kps, index, params=_pose())
     assert len(out) == 1 and add_error(out[0]["R"], out[0]["t"], Rg, tg, p) < 0.1
     bad = [dict(d) for d in dense]
     bad[0]["candidates"] = bad[0]["candidates"].copy()
     bad[0]["candidates"][0, 0, 0] = np.nan
     with pytest.raises(ValueError, match=r"detections\[0\]"):
-        rust_core.estimate_poses(cams, bad, kps, index)
+        rust_core.estimate_poses(cams, bad, kps, index, params=_pose())
     with pytest.raises(ValueError):
-        rust_core.estimate_poses(cams, dense, kps[:4], index)
+        rust_core.estimate_poses(cams, dense, kps[:4], index, params=_pose())
     with pytest.raises(ValueError, match="collinear"):
-        rust_core.estimate_poses(cams, dense, np.outer(np.arange(len(kps)), [1.0, 0, 0]), index)
+        rust_core.estimate_poses(cams, dense, np.outer(np.arange(len(kps)), [1.0, 0, 0]), index, params=_pose())
     with pytest.raises(ValueError, match="unknown parameter"):
-        rust_core.estimate_poses(cams, dense, kps, index, iters=3)
-    assert rust_core.estimate_poses(cams, [], kps, index) == []
+        rust_core.estimate_poses(cams, dense, kps, index, params=_pose(iters=3))
+    assert rust_core.estimate_poses(cams, [], kps, index, params=_pose()) == []
 
 
 def test_estimate_poses_given_groups_skip_association_and_are_checked(model):
@@ -272,12 +283,13 @@ def test_estimate_poses_given_groups_skip_association_and_are_checked(model):
     dets = detections(cams, p, n, kps, [(Rg, tg)], seed=4)
     index = rust_core.ModelIndex(p, n)
     # A radius below the single-view centre noise splits the object; a given group keeps it whole.
-    assert all(len(o["detections"]) == 1 for o in rust_core.estimate_poses(cams, dets, kps, index, assoc_radius=1e-3))
-    out = rust_core.estimate_poses(cams, dets, kps, index, assoc_radius=1e-3, groups=[{"detections": [0, 1, 2, 3]}])
+    split = _pose(assoc_radius=1e-3)
+    assert all(len(o["detections"]) == 1 for o in rust_core.estimate_poses(cams, dets, kps, index, params=split))
+    out = rust_core.estimate_poses(cams, dets, kps, index, params=split, groups=[{"detections": [0, 1, 2, 3]}])
     assert len(out) == 1 and out[0]["detections"] == [0, 1, 2, 3]
     assert add_error(out[0]["R"], out[0]["t"], Rg, tg, p) < 0.1
     start = {"detections": [0, 1, 2, 3], "R": Rg, "t": tg + 2.0}
-    assert len(rust_core.estimate_poses(cams, dets, kps, index, groups=[start])) == 1
+    assert len(rust_core.estimate_poses(cams, dets, kps, index, params=_pose(), groups=[start])) == 1
     for bad, msg in [
         ([{"detections": [0, 9]}], r"groups\[0\].*out of range"),
         ([{"detections": []}], r"groups\[0\].*empty"),
@@ -285,7 +297,7 @@ def test_estimate_poses_given_groups_skip_association_and_are_checked(model):
         ([[0, 1]], r"groups\[0\].*expected a dict"),
     ]:
         with pytest.raises(ValueError, match=msg):
-            rust_core.estimate_poses(cams, dets, kps, index, groups=bad)
+            rust_core.estimate_poses(cams, dets, kps, index, params=_pose(), groups=bad)
 
 
 # --- confidence ----------------------------------------------------------------------------------
@@ -415,7 +427,7 @@ def test_refine_depth_pulls_an_offset_pose_onto_noisy_depth_with_outliers(dtype)
     views = [{**v, "depth": v["depth"].astype(dtype)} for v in views]
     R0, t0 = rot([0.3, -0.5, 0.8], math.radians(2.5)) @ Rg, tg + np.array([1.5, -1.2, 1.0])
     before = add_error(R0, t0, Rg, tg, V)
-    (r,) = rust_core.refine_depth(views, V.astype(dtype), F, [(R0, t0)], iterations=10)
+    (r,) = rust_core.refine_depth(views, V.astype(dtype), F, [(R0, t0)], _refine(iterations=10))
     assert r["success"] and r["pixels"] > 1000 and 0 < r["rmse"] < 0.5 and r["iterations"] <= 10
     assert add_error(r["R"], r["t"], Rg, tg, V) < 0.1 < before
     assert rot_err_deg(r["R"], Rg) < 0.1
@@ -426,55 +438,55 @@ def test_refine_depth_leaves_a_pose_without_depth_and_names_bad_input():
     R0, t0 = gt_pose(0.1, [0.0, 0.0, 0.0])
     cams = cameras(2, np.zeros(3))
     empty = [{**c, "depth": np.zeros((480, 640), np.float32)} for c in cams]
-    (r,) = rust_core.refine_depth(empty, V, F, [(R0, t0)])
+    (r,) = rust_core.refine_depth(empty, V, F, [(R0, t0)], _refine())
     assert not r["success"] and np.allclose(r["R"], R0) and np.allclose(r["t"], t0)
     # no iteration was ever supported, so there is no last supported pose to keep
-    (r,) = rust_core.refine_depth(empty, V, F, [(R0, t0)], keep_last_supported=True)
+    (r,) = rust_core.refine_depth(empty, V, F, [(R0, t0)], _refine(keep_last_supported=True))
     assert not r["success"] and np.allclose(r["t"], t0)
     with pytest.raises(ValueError, match="keep_last_supported: expected true or false"):
-        rust_core.refine_depth(empty, V, F, [(R0, t0)], keep_last_supported="yes")
+        rust_core.refine_depth(empty, V, F, [(R0, t0)], _refine(keep_last_supported="yes"))
     # the turn search: nothing to search on without depth, and its step is checked
-    (r,) = rust_core.refine_depth(empty, V, F, [(R0, t0)], search_steps=3)
+    (r,) = rust_core.refine_depth(empty, V, F, [(R0, t0)], _refine(search_steps=3))
     assert not r["success"] and np.allclose(r["t"], t0)
     with pytest.raises(ValueError, match="search_step_deg"):
-        rust_core.refine_depth(empty, V, F, [(R0, t0)], search_steps=3, search_step_deg=0.0)
+        rust_core.refine_depth(empty, V, F, [(R0, t0)], _refine(search_steps=3, search_step_deg=0.0))
     with pytest.raises(ValueError, match="search_step_deg"):
-        rust_core.refine_depth(empty, V, F, [(R0, t0)], search_steps=10, search_step_deg=20.0)
-    (r,) = rust_core.refine_depth(empty, V, F, [(R0, t0)], search_steps=3, search_refine_each=True)
+        rust_core.refine_depth(empty, V, F, [(R0, t0)], _refine(search_steps=10, search_step_deg=20.0))
+    (r,) = rust_core.refine_depth(empty, V, F, [(R0, t0)], _refine(search_steps=3, search_refine_each=True))
     assert not r["success"] and r["support"] is None
     with pytest.raises(ValueError, match="search_margin"):
-        rust_core.refine_depth(empty, V, F, [(R0, t0)], search_margin=float("nan"))
-    (r,) = rust_core.refine_depth(empty, V, F, [(R0, t0)], search_steps=0, search_shift_mm=[2.0, 4.0])
+        rust_core.refine_depth(empty, V, F, [(R0, t0)], _refine(search_margin=float("nan")))
+    (r,) = rust_core.refine_depth(empty, V, F, [(R0, t0)], _refine(search_steps=0, search_shift_mm=[2.0, 4.0]))
     assert not r["success"] and np.allclose(r["t"], t0)
     with pytest.raises(ValueError, match="search_shift_mm"):
-        rust_core.refine_depth(empty, V, F, [(R0, t0)], search_shift_mm=[2.0, 0.0])
+        rust_core.refine_depth(empty, V, F, [(R0, t0)], _refine(search_shift_mm=[2.0, 0.0]))
     with pytest.raises(ValueError, match="search_shift_mm"):
-        rust_core.refine_depth(empty, V, F, [(R0, t0)], search_shift_mm=[[2.0]])
-    (r,) = rust_core.refine_depth(empty, V, F, [(R0, t0)], search_steps=3, search_outline_weight=None)
+        rust_core.refine_depth(empty, V, F, [(R0, t0)], _refine(search_shift_mm=[[2.0]]))
+    (r,) = rust_core.refine_depth(empty, V, F, [(R0, t0)], _refine(search_steps=3, search_outline_weight=None))
     assert not r["success"]
     for bad in (-1.0, float("nan")):
         with pytest.raises(ValueError, match="search_outline_weight"):
-            rust_core.refine_depth(empty, V, F, [(R0, t0)], search_outline_weight=bad)
+            rust_core.refine_depth(empty, V, F, [(R0, t0)], _refine(search_outline_weight=bad))
     with pytest.raises(ValueError, match="search_outline_weight: expected a number or None"):
-        rust_core.refine_depth(empty, V, F, [(R0, t0)], search_outline_weight="heavy")
+        rust_core.refine_depth(empty, V, F, [(R0, t0)], _refine(search_outline_weight="heavy"))
     with pytest.raises(ValueError, match="search_outline_focal_px"):
-        rust_core.refine_depth(empty, V, F, [(R0, t0)], search_outline_focal_px=-1.0)
+        rust_core.refine_depth(empty, V, F, [(R0, t0)], _refine(search_outline_focal_px=-1.0))
     with pytest.raises(ValueError, match="search_finalists"):
-        rust_core.refine_depth(empty, V, F, [(R0, t0)], search_finalists=0)
+        rust_core.refine_depth(empty, V, F, [(R0, t0)], _refine(search_finalists=0))
     for key, bad in (("search_crease_weight", -1.0), ("search_crease_deg", 0.0), ("crease_weight", float("nan")),
                      ("crease_focal_px", -5.0), ("crease_clear_px", float("inf"))):
         with pytest.raises(ValueError, match=key):
-            rust_core.refine_depth(empty, V, F, [(R0, t0)], **{key: bad})
+            rust_core.refine_depth(empty, V, F, [(R0, t0)], _refine(**{key: bad}))
     with pytest.raises(ValueError, match="tau_end"):
-        rust_core.refine_depth(empty, V, F, [(R0, t0)], tau_start=2.0, tau_end=3.0)
+        rust_core.refine_depth(empty, V, F, [(R0, t0)], _refine(tau_start=2.0, tau_end=3.0))
     with pytest.raises(ValueError, match="unknown parameter"):
-        rust_core.refine_depth(empty, V, F, [(R0, t0)], taus=2.0)
+        rust_core.refine_depth(empty, V, F, [(R0, t0)], _refine(taus=2.0))
     with pytest.raises(ValueError, match=r"views\[1\]: missing key 'depth'"):
-        rust_core.refine_depth([empty[0], cams[1]], V, F, [(R0, t0)])
+        rust_core.refine_depth([empty[0], cams[1]], V, F, [(R0, t0)], _refine())
     with pytest.raises(ValueError, match="faces"):
-        rust_core.refine_depth(empty, V, F + len(V), [(R0, t0)])
+        rust_core.refine_depth(empty, V, F + len(V), [(R0, t0)], _refine())
     with pytest.raises(ValueError, match=r"poses\[0\]"):
-        rust_core.refine_depth(empty, V, F, [(R0, t0 * np.nan)])
+        rust_core.refine_depth(empty, V, F, [(R0, t0 * np.nan)], _refine())
 
 
 def test_refine_depth_silhouette_term_fixes_a_sideways_offset_depth_cannot_see():
@@ -491,15 +503,15 @@ def test_refine_depth_silhouette_term_fixes_a_sideways_offset_depth_cannot_see()
     rng = np.random.default_rng(6)
     gray = np.where(view["depth"] > 0, 180.0, 60.0) + rng.normal(0, 3, view["depth"].shape)
     start = [(Rg, tg + np.array([1.2, -0.9, 0.0]))]
-    (depth_only,) = rust_core.refine_depth([view], V, F, start, iterations=10)
+    (depth_only,) = rust_core.refine_depth([view], V, F, start, _refine(iterations=10))
     assert np.linalg.norm(depth_only["t"] - tg) > 1.0
-    (r,) = rust_core.refine_depth([{**view, "gray": gray}], V, F, start, iterations=10, edge_weight=4.0)
+    (r,) = rust_core.refine_depth([{**view, "gray": gray}], V, F, start, _refine(iterations=10, edge_weight=4.0))
     assert r["success"] and r["edges"] > 150
     assert np.linalg.norm(r["t"] - tg) < 0.15 and rot_err_deg(r["R"], Rg) < 0.3
     with pytest.raises(ValueError, match=r"views\[0\]\.gray: shape"):
-        rust_core.refine_depth([{**view, "gray": gray[:10]}], V, F, start, edge_weight=4.0)
+        rust_core.refine_depth([{**view, "gray": gray[:10]}], V, F, start, _refine(edge_weight=4.0))
     with pytest.raises(ValueError, match="edge_weight"):
-        rust_core.refine_depth([view], V, F, start, edge_weight=-1.0)
+        rust_core.refine_depth([view], V, F, start, _refine(edge_weight=-1.0))
 
 
 def test_the_configs_refinement_brings_home_a_part_with_little_depth_by_its_outline():
@@ -513,11 +525,10 @@ def test_the_configs_refinement_brings_home_a_part_with_little_depth_by_its_outl
     views = shiny_l_part_views(Rg, tg)
     R0, t0 = rot([0.3, -0.5, 0.8], math.radians(2.5)) @ Rg, tg + np.array([1.5, -1.2, 1.0])
     assert add_error(R0, t0, Rg, tg, V) > 2.5
-    (r,) = rust_core.refine_depth(views, V, F, [(R0, t0)], **depth_refine_params(DepthRefineConfig()))
+    (r,) = rust_core.refine_depth(views, V, F, [(R0, t0)], depth_refine_params(DepthRefineConfig()))
     assert r["success"] and 100 <= r["pixels"] < 300 and r["edges"] > 500
     assert add_error(r["R"], r["t"], Rg, tg, V) < 0.1 and rot_err_deg(r["R"], Rg) < 0.3
-    (left,) = rust_core.refine_depth(views, V, F, [(R0, t0)],
-                                     **depth_refine_params(DepthRefineConfig(min_pixels=1000)))
+    (left,) = rust_core.refine_depth(views, V, F, [(R0, t0)], depth_refine_params(DepthRefineConfig(min_pixels=1000)))
     assert not left["success"] and np.allclose(left["t"], t0)
 
 
@@ -547,17 +558,17 @@ def test_the_configs_turn_search_brings_home_a_shiny_part_turned_past_the_refine
     for axis, deg in (([0, 1, 0], 20), ([0, 0, 1], 24)):
         Ra = rot(axis, math.radians(deg))
         R0, t0 = Rg @ Ra, tg + Rg @ (c - Ra @ c)
-        (plain,) = rust_core.refine_depth(views, V, F, [(R0, t0)],
-                                          **depth_refine_params(DepthRefineConfig(search_steps=0)))
+        no_search = depth_refine_params(DepthRefineConfig(search_steps=0))
+        (plain,) = rust_core.refine_depth(views, V, F, [(R0, t0)], no_search)
         assert not plain["success"] and np.allclose(plain["R"], R0)
-        (r,) = rust_core.refine_depth(views, V, F, [(R0, t0)], **depth_refine_params(DepthRefineConfig()))
+        (r,) = rust_core.refine_depth(views, V, F, [(R0, t0)], depth_refine_params(DepthRefineConfig()))
         assert r["success"] and r["support"] is not None
         assert add_error(r["R"], r["t"], Rg, tg, V) < 0.1 and rot_err_deg(r["R"], Rg) < 0.3
 
 
 def test_every_depth_refine_setting_of_the_config_reaches_refine_depth():
     from binsight.config.validate import DepthRefineConfig
-    from binsight.pose.fusion import depth_refine_params
+    from binsight.pose.fusion import DEPTH_REFINE_PARAMS, depth_refine_params
 
     cfg = DepthRefineConfig(keep_last_supported=True, search_steps=2, search_step_deg=10.0,
                             search_refine_each=False, search_below_pixels=7, search_rounds=2,
@@ -567,37 +578,65 @@ def test_every_depth_refine_setting_of_the_config_reaches_refine_depth():
                             search_crease_deg=40.0, crease_weight=2.0, crease_focal_px=700.0,
                             crease_clear_px=2.0)
     params = depth_refine_params(cfg)
-    assert len(params) == len(DepthRefineConfig.model_fields) - 2  # all but what depth_refined reads
-    assert params["keep_last_supported"] is True
-    assert (params["search_steps"], params["search_step_deg"]) == (2, 10.0)
-    assert params["search_refine_each"] is False
-    assert params["search_shift_mm"] == [2.0, 4.0]
-    assert (params["search_outline_weight"], params["search_outline_focal_px"]) == (12.0, 700.0)
-    assert params["search_finalists"] == 4
+    assert len(DEPTH_REFINE_PARAMS) == len(DepthRefineConfig.model_fields) - 2  # all but what depth_refined reads
+    assert params.keep_last_supported is True
+    assert (params.search_steps, params.search_step_deg) == (2, 10.0)
+    assert params.search_refine_each is False
+    assert params.search_shift_mm == [2.0, 4.0]
+    assert (params.search_outline_weight, params.search_outline_focal_px) == (12.0, 700.0)
+    assert params.search_finalists == 4
     with pytest.raises(ValueError, match="search_finalists"):
         DepthRefineConfig(search_finalists=0)
-    assert [params[k] for k in ("search_crease_weight", "search_crease_deg", "crease_weight", "crease_focal_px",
-                                "crease_clear_px")] == [0.5, 40.0, 2.0, 700.0, 2.0]
+    assert [getattr(params, k) for k in ("search_crease_weight", "search_crease_deg", "crease_weight",
+                                         "crease_focal_px", "crease_clear_px")] == [0.5, 40.0, 2.0, 700.0, 2.0]
     for bad in ({"search_crease_weight": -1.0}, {"search_crease_deg": 180.0}, {"crease_weight": -0.5},
                 {"crease_focal_px": 0.0}, {"crease_clear_px": -1.0}):
         with pytest.raises(ValueError, match=next(iter(bad))):
             DepthRefineConfig(**bad)
-    assert [params[k] for k in ("search_below_pixels", "search_rounds", "search_margin",
+    assert [getattr(params, k) for k in ("search_below_pixels", "search_rounds", "search_margin",
                                 "search_margin_fraction", "search_iterations")] == [7, 2, 3.5, 0.25, 6]
     with pytest.raises(ValueError, match="search_steps x search_step_deg"):
         DepthRefineConfig(search_steps=10, search_step_deg=20.0)
     with pytest.raises(ValueError, match="search_shift_mm"):
         DepthRefineConfig(search_shift_mm=[2.0, -1.0])
-    assert depth_refine_params(DepthRefineConfig())["search_shift_mm"] == []  # off by default
+    assert depth_refine_params(DepthRefineConfig()).search_shift_mm == []  # off by default
     defaults = depth_refine_params(DepthRefineConfig())
-    assert (defaults["search_outline_weight"], defaults["search_outline_focal_px"]) == (16.0, 1083.0)
+    assert (defaults.search_outline_weight, defaults.search_outline_focal_px) == (16.0, 1083.0)
     with pytest.raises(ValueError, match="search_outline_focal_px"):
         DepthRefineConfig(search_outline_focal_px=0.0)
-    assert depth_refine_params(DepthRefineConfig(search_outline_weight=None))["search_outline_weight"] is None
+    assert depth_refine_params(DepthRefineConfig(search_outline_weight=None)).search_outline_weight is None
     with pytest.raises(ValueError, match="search_outline_weight"):
         DepthRefineConfig(search_outline_weight=-2.0)
     V, F = l_part_mesh()
     R0, t0 = gt_pose(0.1, [0.0, 0.0, 0.0])
     empty = [{**c, "depth": np.zeros((480, 640), np.float32)} for c in cameras(1, np.zeros(3))]
-    (r,) = rust_core.refine_depth(empty, V, F, [(R0, t0)], **params)  # no key is unknown to it
+    (r,) = rust_core.refine_depth(empty, V, F, [(R0, t0)], params)
     assert not r["success"]
+
+
+def test_the_rust_defaults_are_the_configs():
+    from binsight.config.validate import DepthRefineConfig, FusionConfig
+    from binsight.pose.fusion import DEPTH_REFINE_PARAMS, POSE_PARAMS
+
+    pose, fusion = rust_core.PoseParams(), FusionConfig()
+    assert ({f: getattr(pose, f) for f in POSE_PARAMS.values()}
+            == {f: getattr(fusion, k) for k, f in POSE_PARAMS.items()})
+    refine, depth = rust_core.DepthRefineParams(), DepthRefineConfig()
+    assert ({f: getattr(refine, f) for f in DEPTH_REFINE_PARAMS.values()}
+            == {f: getattr(depth, k) for k, f in DEPTH_REFINE_PARAMS.items()})
+
+
+def test_parameter_classes_refuse_unknown_names_and_wrong_types():
+    with pytest.raises(ValueError, match="unknown parameter 'iters'"):
+        rust_core.PoseParams(iters=3)
+    with pytest.raises(ValueError, match="search_steps: expected an integer"):
+        rust_core.DepthRefineParams(search_steps=-1)
+    p = rust_core.DepthRefineParams.depth_only(iterations=7)
+    assert (p.iterations, p.edge_weight, p.search_steps) == (7, 0.0, 0)
+    with pytest.raises(TypeError):
+        p.iterations = "many"
+    q = rust_core.PoseParams()
+    q.top_k = 3
+    assert q.top_k == 3 and "top_k: 3" in repr(q)
+    with pytest.raises(ValueError, match="unknown kernel"):
+        rust_core.PoseParams(kernel="cauchy")

@@ -33,28 +33,53 @@ class Estimate:
     support: float | None = None
 
 
-def fusion_params(f: FusionConfig) -> dict:
-    return {
-        "assoc_radius": f.assoc_radius_mm,
-        "iterations": f.ransac_iterations,
-        "top_k": f.top_k,
-        "seed": f.seed,
-        "views": f.views,
-        "cloud_keep_fraction": f.cloud_keep_fraction,
-        "max_corr_dist": f.icp_max_corr_dist_mm,
-        "max_points": f.icp_max_points,
-        "coarse_points": f.icp_coarse_points,
-        "w_kp": f.w_kp,
-        "w_rmse": f.w_rmse,
-        "w_outlier": f.w_outlier,
-    }
+# Config key -> rust_core.PoseParams field. The config's defaults equal the Rust defaults (a test checks).
+POSE_PARAMS = {
+    "assoc_radius_mm": "assoc_radius",
+    "ransac_iterations": "iterations",
+    "top_k": "top_k",
+    "seed": "seed",
+    "views": "views",
+    "cloud_keep_fraction": "cloud_keep_fraction",
+    "icp_max_corr_dist_mm": "max_corr_dist",
+    "icp_max_points": "max_points",
+    "icp_coarse_points": "coarse_points",
+    "w_kp": "w_kp",
+    "w_rmse": "w_rmse",
+    "w_outlier": "w_outlier",
+}
+
+# Config key -> rust_core.DepthRefineParams field; `enabled` and `duplicate_radius_fraction` are Python's.
+DEPTH_REFINE_PARAMS = {
+    "iterations": "iterations", "tau_start_mm": "tau_start", "tau_end_mm": "tau_end", "shrink": "shrink",
+    "kernel_scale": "kernel_scale", "min_pixels": "min_pixels", "edge_weight": "edge_weight",
+    "edge_reach_px": "edge_reach_px", "edge_kernel_px": "edge_kernel_px", "edge_min_gradient": "edge_min_gradient",
+    "edge_occlusion_mm": "edge_occlusion_mm", "edge_sigma_px": "edge_sigma_px",
+    "keep_last_supported": "keep_last_supported", "search_steps": "search_steps",
+    "search_step_deg": "search_step_deg", "search_shift_mm": "search_shift_mm",
+    "search_refine_each": "search_refine_each", "search_below_pixels": "search_below_pixels",
+    "search_rounds": "search_rounds", "search_margin": "search_margin",
+    "search_margin_fraction": "search_margin_fraction", "search_iterations": "search_iterations",
+    "search_outline_weight": "search_outline_weight", "search_outline_focal_px": "search_outline_focal_px",
+    "search_finalists": "search_finalists", "search_crease_weight": "search_crease_weight",
+    "search_crease_deg": "search_crease_deg", "crease_weight": "crease_weight",
+    "crease_focal_px": "crease_focal_px", "crease_clear_px": "crease_clear_px",
+}
+
+
+def fusion_params(f: FusionConfig) -> rust_core.PoseParams:
+    """rust_core.estimate_poses's parameters from `validate.fusion`."""
+    return rust_core.PoseParams(**{field: getattr(f, key) for key, field in POSE_PARAMS.items()})
 
 
 def multi_view(cameras: list[dict], detections: list[dict], keypoints: np.ndarray, model: rust_core.ModelIndex,
-               symmetries, params: dict) -> list[Estimate]:
+               symmetries, params: rust_core.PoseParams, twins: np.ndarray | None = None,
+               groups: list[dict] | None = None) -> list[Estimate]:
+    """Keypoint-level fusion over the cameras (rust_core.estimate_poses); `groups` fuses given
+    associations instead of associating."""
     if not detections:
         return []
-    out = rust_core.estimate_poses(cameras, detections, keypoints, model, symmetries, **params)
+    out = rust_core.estimate_poses(cameras, detections, keypoints, model, symmetries, params, twins, groups)
     return [
         Estimate(
             R=np.asarray(o["R"]), t=np.asarray(o["t"]), confidence=float(o["confidence"]),
@@ -66,13 +91,13 @@ def multi_view(cameras: list[dict], detections: list[dict], keypoints: np.ndarra
     ]
 
 
-def single_view(cameras: list[dict], detections: list[dict], keypoints, model, symmetries, params
-                ) -> dict[int, list[Estimate]]:
+def single_view(cameras: list[dict], detections: list[dict], keypoints, model, symmetries,
+                params: rust_core.PoseParams, twins: np.ndarray | None = None) -> dict[int, list[Estimate]]:
     """Each view alone: its candidates, its heatmaps, its cloud."""
     per_view: dict[int, list[Estimate]] = {}
     for v, cam in enumerate(cameras):
         dets = [{**d, "view": 0} for d in detections if d["view"] == v]
-        est = multi_view([cam], dets, keypoints, model, symmetries, params)
+        est = multi_view([cam], dets, keypoints, model, symmetries, params, twins)
         for e in est:
             e.views = [v]
         per_view[v] = est
@@ -95,24 +120,9 @@ def pose_fusion(per_view: dict[int, list[Estimate]], diameter: float, radius_fra
     return clusters
 
 
-def depth_refine_params(cfg: DepthRefineConfig) -> dict:
-    """rust_core.refine_depth's keyword arguments from `validate.depth_refine` (all but `enabled` and
-    `duplicate_radius_fraction`, which depth_refined reads itself)."""
-    return {"iterations": cfg.iterations, "tau_start": cfg.tau_start_mm, "tau_end": cfg.tau_end_mm,
-            "shrink": cfg.shrink, "kernel_scale": cfg.kernel_scale, "min_pixels": cfg.min_pixels,
-            "edge_weight": cfg.edge_weight, "edge_reach_px": cfg.edge_reach_px,
-            "edge_kernel_px": cfg.edge_kernel_px, "edge_min_gradient": cfg.edge_min_gradient,
-            "edge_occlusion_mm": cfg.edge_occlusion_mm, "edge_sigma_px": cfg.edge_sigma_px,
-            "keep_last_supported": cfg.keep_last_supported, "search_steps": cfg.search_steps,
-            "search_step_deg": cfg.search_step_deg,
-            "search_shift_mm": list(cfg.search_shift_mm), "search_refine_each": cfg.search_refine_each,
-            "search_below_pixels": cfg.search_below_pixels, "search_rounds": cfg.search_rounds,
-            "search_margin": cfg.search_margin, "search_margin_fraction": cfg.search_margin_fraction,
-            "search_iterations": cfg.search_iterations, "search_outline_weight": cfg.search_outline_weight,
-            "search_outline_focal_px": cfg.search_outline_focal_px, "search_finalists": cfg.search_finalists,
-            "search_crease_weight": cfg.search_crease_weight, "search_crease_deg": cfg.search_crease_deg,
-            "crease_weight": cfg.crease_weight, "crease_focal_px": cfg.crease_focal_px,
-            "crease_clear_px": cfg.crease_clear_px}
+def depth_refine_params(cfg: DepthRefineConfig) -> rust_core.DepthRefineParams:
+    """rust_core.refine_depth's parameters from `validate.depth_refine`."""
+    return rust_core.DepthRefineParams(**{field: getattr(cfg, key) for key, field in DEPTH_REFINE_PARAMS.items()})
 
 
 def refine_views(cameras: list[dict], depths: list[np.ndarray], grays: list[np.ndarray] | None) -> list[dict]:
@@ -133,7 +143,7 @@ def depth_refined(estimates: list[Estimate], cameras: list[dict], depths: list[n
         return estimates
     views = refine_views(cameras, depths, grays)
     out = rust_core.refine_depth(views, mesh_vertices, mesh_faces, [(e.R, e.t) for e in estimates],
-                                 **depth_refine_params(cfg))
+                                 depth_refine_params(cfg))
     refined = [replace(e, R=np.asarray(r["R"]), t=np.asarray(r["t"]), support=r["support"]) if r["success"] else e
                for e, r in zip(estimates, out, strict=True)]
     return merge_duplicates(refined, cfg.duplicate_radius_fraction * diameter)

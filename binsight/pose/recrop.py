@@ -19,6 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 import trimesh
 
+import rust_core
 from binsight.config.validate import RecropConfig
 from binsight.pose.fusion import Estimate, multi_view
 
@@ -87,7 +88,8 @@ def recrop_boxes(
 
 
 def refine(cams: list[dict], dets: list[dict], estimates: list[Estimate], recrops: dict[int, list[dict]],
-           keypoints: np.ndarray, model, symmetries, params: dict) -> list[Estimate]:
+           keypoints: np.ndarray, model, symmetries, params: rust_core.PoseParams,
+           twins: np.ndarray | None = None) -> list[Estimate]:
     """Each estimate's group plus its re-crops (`recrops[i]`), fused as one object, with the estimate's
     own pose as one more ICP start: the confidence on all the group's views then chooses between the
     new hypotheses and the old pose, so a re-crop pass never trades a good pose for a worse one it
@@ -102,7 +104,7 @@ def refine(cams: list[dict], dets: list[dict], estimates: list[Estimate], recrop
         e, start = estimates[i], len(members)
         members += [dets[j] for j in e.detections] + recrops[i]
         groups.append({"detections": list(range(start, len(members))), "R": e.R, "t": e.t})
-    fused = multi_view(cams, members, keypoints, model, symmetries, {**params, "groups": groups})
+    fused = multi_view(cams, members, keypoints, model, symmetries, params, twins, groups)
     by_group = {tuple(e.detections): e for e in fused}
     out = list(estimates)
     for i, g in zip(todo, groups, strict=True):

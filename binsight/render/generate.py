@@ -29,7 +29,7 @@ from binsight.config.schema import Config, config_to_dict
 from binsight.io import atomic
 from binsight.io import bop as bop_io
 from binsight.io.errors import BinsightError
-from binsight.render.outputs import Model, StageTimes, max_interpenetration_mm, write_scene
+from binsight.render.outputs import Intrinsics, Model, StageTimes, max_interpenetration_mm, write_scene
 from binsight.scene.plan import load_view_file, plan_scene
 
 SPLITS = ("train_pbr", "test")
@@ -180,7 +180,8 @@ def build_scene(
                     raise _PhysicsFailedError(f"interpenetration {pen:.2f} mm")
                 times.add("ir", result["timings"].get("ir", 0.0))
                 stereo = g.stereo if g.stereo.enabled else None
-                stats = write_scene(stage, result, plan, models, K, w, h, g.camera.depth_scale, times, stereo)
+                cam = Intrinsics(K, w, h, g.camera.depth_scale)
+                stats = write_scene(stage, result, plan, models, cam, times, stereo)
                 stats.update(
                     {
                         "attempt": attempt,

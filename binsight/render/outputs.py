@@ -69,32 +69,31 @@ def apply_sensor_noise(rgb: np.ndarray, noise_std: float, blur: float, exposure:
     return np.clip(np.round(img), 0, 255).astype(np.uint8)
 
 
-def write_scene(
-    scene_dir: Path,
-    result: dict,
-    plan: dict,
-    models: dict[int, Model],
-    K: np.ndarray,
-    width: int,
-    height: int,
-    depth_scale: float,
-    times: StageTimes,
-    stereo=None,
-) -> dict:
+@dataclass(frozen=True)
+class Intrinsics:
+    """The rendered images' camera: K, size and the depth PNGs' scale (mm per unit)."""
+
+    K: np.ndarray
+    width: int
+    height: int
+    depth_scale: float
+
+
+def write_scene(scene_dir: Path, result: dict, plan: dict, models: dict[int, Model], cam: Intrinsics,
+                times: StageTimes, stereo=None) -> dict:
     """Writes the BOP files of one scene into `scene_dir` (a staging folder). Returns per-scene stats.
 
     With a StereoConfig and IR renders in `result`, depth/ holds the stereo depth and
     stereo_meta.json (beside the BOP files) its quality per image; otherwise depth/ is the ideal depth.
     """
-
     kept = [p for p in result["parts"] if p["kept"]]
     gt_parts = [p for p in kept if p["obj_id"] in models]
     world_poses = [(quat_to_R(p["quat_wxyz"]), np.asarray(p["location_mm"])) for p in gt_parts]
     cams, gts, infos = {}, {}, {}
-    stats = {"visib_outside_amodal_px": 0}
-    for v, (cam, view) in enumerate(zip(plan["cameras"], result["views"], strict=True)):
-        R_w2c = np.asarray(cam["R_w2c"]).reshape(3, 3)
-        t_w2c = np.asarray(cam["t_w2c"])
+    stats: dict = {"visib_outside_amodal_px": 0}
+    for v, (view_plan, view) in enumerate(zip(plan["cameras"], result["views"], strict=True)):
+        R_w2c = np.asarray(view_plan["R_w2c"]).reshape(3, 3)
+        t_w2c = np.asarray(view_plan["t_w2c"])
         t0 = time.time()
         z = read_pass(view["z"]).astype(np.float64) * 1000.0  # Blender metres -> mm
         depth_gt = np.where(z < 1e8, z, 0.0).astype(np.float32)
@@ -108,59 +107,17 @@ def write_scene(
             m = models[p["obj_id"]]
             instances.append((m.vertices @ R.T + t, m.faces))
             poses.append({"cam_R_m2c": R, "cam_t_m2c": t, "obj_id": p["obj_id"]})
-        ras = rust_core.rasterize(instances, K, width, height, amodal=True) if instances else None
+        ras = rust_core.rasterize(instances, cam.K, cam.width, cam.height, amodal=True) if instances else None
         times.add("masks", time.time() - t0)
+        depth_mm = _sensor_depth(scene_dir, view, v, plan, cam, depth_gt, times, stereo)
         t0 = time.time()
-        if stereo is not None and "ir_left" in view:
-            ir_l, ir_r = bop_io.read_rgb(view["ir_left"]), bop_io.read_rgb(view["ir_right"])
-            depth_mm = stereo_depth(ir_l, ir_r, float(K[0, 0]), stereo, seed=view_seed(plan["noise"]["seed"], v))
-            if stereo.keep_ir:
-                for side, img in (("left", ir_l), ("right", ir_r)):
-                    path = scene_dir / f"ir_{side}" / f"{v:06d}.png"
-                    ok, buf = cv2.imencode(".png", to_gray(img))
-                    if not ok:
-                        raise RuntimeError(f"{path}: encoding failed")
-                    atomic.write_bytes(path, buf.tobytes())
-            times.add("stereo", time.time() - t0)
-        else:
-            depth_mm = depth_gt
-            times.add("depth", time.time() - t0)
-        t0 = time.time()
-        rgb = bop_io.read_rgb(view["rgb"])
-        n = plan["noise"]
-        rgb = apply_sensor_noise(
-            rgb, n["noise_std"][v], n["blur_sigma_px"][v], n["exposure"][v], n["seed"] + v
-        )
-        bop_io.write_rgb(bop_io.rgb_path(scene_dir, v), rgb)
-        bop_io.write_depth_png(bop_io.depth_path(scene_dir, v), depth_mm, depth_scale)
-        bop_io.write_exr(bop_io.depth_gt_path(scene_dir, v), depth_gt)
-        info = []
-        for i, p in enumerate(gt_parts):
-            amodal = ras["amodal"][i]
-            visible = index == p["inst"] + 1
-            outside = int(np.count_nonzero(visible & ~amodal))
-            stats["visib_outside_amodal_px"] += outside
-            visible &= amodal  # BOP: visible is a subset of the full silhouette
-            bop_io.write_mask(bop_io.mask_path(scene_dir, v, i, False), amodal)
-            bop_io.write_mask(bop_io.mask_path(scene_dir, v, i, True), visible)
-            n_all = int(amodal.sum())
-            n_vis = int(visible.sum())
-            info.append(
-                {
-                    "bbox_obj": bbox(amodal),
-                    "bbox_visib": bbox(visible),
-                    "px_count_all": n_all,
-                    "px_count_valid": int(np.count_nonzero(visible & (depth_mm > 0))),
-                    "px_count_visib": n_vis,
-                    "visib_fract": float(n_vis / n_all) if n_all else 0.0,
-                }
-            )
+        _write_images(scene_dir, view, v, plan, cam, depth_mm, depth_gt)
+        infos[v] = _write_masks(scene_dir, v, gt_parts, ras, index, depth_mm, stats)
         if stereo is not None and "ir_left" in view:
             parts_px = np.isin(index, [p["inst"] + 1 for p in gt_parts])
             stats.setdefault("stereo", {})[str(v)] = depth_quality(depth_mm, depth_gt, parts_px)
-        cams[v] = {"cam_K": K, "depth_scale": depth_scale, "cam_R_w2c": R_w2c, "cam_t_w2c": t_w2c}
+        cams[v] = {"cam_K": cam.K, "depth_scale": cam.depth_scale, "cam_R_w2c": R_w2c, "cam_t_w2c": t_w2c}
         gts[v] = poses
-        infos[v] = info
         times.add("write", time.time() - t0)
     t0 = time.time()
     if "stereo" in stats:
@@ -173,6 +130,64 @@ def write_scene(
     stats["parts_kept"] = len(kept)
     stats["parts_dropped"] = len(result["parts"])
     return stats
+
+
+def _sensor_depth(scene_dir: Path, view: dict, v: int, plan: dict, cam: Intrinsics, depth_gt: np.ndarray,
+                  times: StageTimes, stereo) -> np.ndarray:
+    """The view's sensor depth: the IR pair matched (its images kept if asked), else the ideal depth."""
+    t0 = time.time()
+    if stereo is None or "ir_left" not in view:
+        times.add("depth", time.time() - t0)
+        return depth_gt
+    ir_l, ir_r = bop_io.read_rgb(view["ir_left"]), bop_io.read_rgb(view["ir_right"])
+    depth_mm = stereo_depth(ir_l, ir_r, float(cam.K[0, 0]), stereo, seed=view_seed(plan["noise"]["seed"], v))
+    if stereo.keep_ir:
+        for side, img in (("left", ir_l), ("right", ir_r)):
+            path = scene_dir / f"ir_{side}" / f"{v:06d}.png"
+            ok, buf = cv2.imencode(".png", to_gray(img))
+            if not ok:
+                raise RuntimeError(f"{path}: encoding failed")
+            atomic.write_bytes(path, buf.tobytes())
+    times.add("stereo", time.time() - t0)
+    return depth_mm
+
+
+def _write_images(scene_dir: Path, view: dict, v: int, plan: dict, cam: Intrinsics, depth_mm: np.ndarray,
+                  depth_gt: np.ndarray) -> None:
+    """RGB with the sensor's noise, the sensor depth and the ideal depth of one view."""
+    n = plan["noise"]
+    rgb = apply_sensor_noise(bop_io.read_rgb(view["rgb"]), n["noise_std"][v], n["blur_sigma_px"][v],
+                             n["exposure"][v], n["seed"] + v)
+    bop_io.write_rgb(bop_io.rgb_path(scene_dir, v), rgb)
+    bop_io.write_depth_png(bop_io.depth_path(scene_dir, v), depth_mm, cam.depth_scale)
+    bop_io.write_exr(bop_io.depth_gt_path(scene_dir, v), depth_gt)
+
+
+def _write_masks(scene_dir: Path, v: int, gt_parts: list[dict], ras: dict | None, index: np.ndarray,
+                 depth_mm: np.ndarray, stats: dict) -> list[dict]:
+    """Each part's full and visible mask of one view; returns their scene_gt_info entries."""
+    info = []
+    for i, p in enumerate(gt_parts):
+        amodal = ras["amodal"][i]
+        visible = index == p["inst"] + 1
+        outside = int(np.count_nonzero(visible & ~amodal))
+        stats["visib_outside_amodal_px"] += outside
+        visible &= amodal  # BOP: visible is a subset of the full silhouette
+        bop_io.write_mask(bop_io.mask_path(scene_dir, v, i, False), amodal)
+        bop_io.write_mask(bop_io.mask_path(scene_dir, v, i, True), visible)
+        n_all = int(amodal.sum())
+        n_vis = int(visible.sum())
+        info.append(
+            {
+                "bbox_obj": bbox(amodal),
+                "bbox_visib": bbox(visible),
+                "px_count_all": n_all,
+                "px_count_valid": int(np.count_nonzero(visible & (depth_mm > 0))),
+                "px_count_visib": n_vis,
+                "visib_fract": float(n_vis / n_all) if n_all else 0.0,
+            }
+        )
+    return info
 
 
 def max_interpenetration_mm(

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from binsight.config.schema import GenerateConfig
+from binsight.config.schema import GenerateConfig, LightConfig, ViewPlanConfig
 from binsight.io.errors import BinsightError
 
 PALETTES = {
@@ -138,13 +138,51 @@ def plan_scene(
     fixed_views: list[CameraPlan] | None,
     split_index: int = 0,
 ) -> ScenePlan:
+    """Everything random about one scene, drawn from one generator in a fixed order (bin, ground, parts,
+    views, lights, world, noise): the same seed gives the same scene."""
     # The split is part of the seed: a test split never repeats the training scenes.
     seed = [cfg.seed, split_index, scene_id, attempt]
     rng = np.random.default_rng(seed)
+    bin_spec = _plan_bin(rng, cfg)
+    inner = bin_spec["inner_mm"]
+    ground = {
+        "material": {
+            "color": [float(x) for x in np.clip(rng.uniform(0.05, 0.5) + rng.uniform(-0.08, 0.08, 3), 0, 1)],
+            "metallic": 0.0,
+            "roughness": _u(rng, cfg.material.ground_roughness),
+        }
+    }
+    parts = _plan_parts(rng, cfg, inner, diameters)
+    cameras = fixed_views if fixed_views is not None else _plan_views(rng, cfg.view_plan, inner)
+    lights = _plan_lights(rng, cfg.lights)
+    world = {"color": [float(x) for x in rng.uniform(0.4, 1.0, size=3)], "strength": _u(rng, cfg.lights.world_strength)}
+    sn = cfg.sensor_noise
+    noise = {
+        "noise_std": [_u(rng, sn.noise_std) for _ in cameras],
+        "blur_sigma_px": [_u(rng, sn.blur_sigma_px) for _ in cameras],
+        "exposure": [_u(rng, sn.exposure) for _ in cameras],
+        "seed": int(rng.integers(2**31)),
+    }
+    return ScenePlan(
+        scene_id=scene_id,
+        attempt=attempt,
+        seed=seed,
+        bin=bin_spec,
+        ground=ground,
+        parts=parts,
+        cameras=cameras,
+        lights=lights,
+        world=world,
+        noise=noise,
+        render_seed=int(rng.integers(2**31)),
+    )
+
+
+def _plan_bin(rng: np.random.Generator, cfg: GenerateConfig) -> dict:
     b = cfg.bin
     inner = [float(x + rng.uniform(-b.jitter_mm, b.jitter_mm)) for x in b.inner_mm]
     inner[2] = max(inner[2], 30.0)
-    bin_spec = {
+    return {
         "inner_mm": inner,
         "wall_mm": b.wall_mm,
         "floor_mm": b.floor_mm,
@@ -155,13 +193,11 @@ def plan_scene(
             "roughness": _u(rng, cfg.material.bin_roughness),
         },
     }
-    ground = {
-        "material": {
-            "color": [float(x) for x in np.clip(rng.uniform(0.05, 0.5) + rng.uniform(-0.08, 0.08, 3), 0, 1)],
-            "metallic": 0.0,
-            "roughness": _u(rng, cfg.material.ground_roughness),
-        }
-    }
+
+
+def _plan_parts(rng: np.random.Generator, cfg: GenerateConfig, inner: list[float],
+                diameters: dict[int, float]) -> list[PartPlan]:
+    """The parts and distractors, stacked above the bin in a random order so none overlap at the start."""
     n_target = int(rng.integers(cfg.parts.count[0], cfg.parts.count[1] + 1))
     n_distr = int(rng.integers(cfg.parts.distractor_count[0], cfg.parts.distractor_count[1] + 1))
     distractor_ids = list(range(2, 2 + len(cfg.parts.distractors)))
@@ -188,23 +224,28 @@ def plan_scene(
                 material=_material(rng, cfg, base_colour),
             )
         )
-        z += d / 2 + 2.0  # stacked so no two parts overlap at the start
-    vp = cfg.view_plan
-    if fixed_views is not None:
-        cameras = fixed_views
-    else:
-        cameras = []
-        target0 = np.array([0.0, 0.0, inner[2] * 0.3])
-        for _ in range(vp.views):
-            cos_lo, cos_hi = np.cos(np.radians(vp.polar_deg[1])), np.cos(np.radians(vp.polar_deg[0]))
-            theta = np.arccos(rng.uniform(cos_lo, cos_hi))  # uniform on the cap
-            phi = rng.uniform(0, 2 * np.pi)
-            dist = _u(rng, vp.distance_mm)
-            target = target0 + rng.uniform(-vp.lookat_jitter_mm, vp.lookat_jitter_mm, size=3) * [1, 1, 0.5]
-            centre = target + dist * np.array([np.sin(theta) * np.cos(phi), np.sin(theta) * np.sin(phi), np.cos(theta)])
-            R, t = look_at(centre, target, np.radians(_u(rng, vp.roll_deg)))
-            cameras.append(CameraPlan(R.reshape(-1).tolist(), t.tolist()))
-    lc = cfg.lights
+        z += d / 2 + 2.0
+    return parts
+
+
+def _plan_views(rng: np.random.Generator, vp: ViewPlanConfig, inner: list[float]) -> list[CameraPlan]:
+    """Eye-in-hand views on the spherical cap above the bin, looking near its centre."""
+    cameras = []
+    target0 = np.array([0.0, 0.0, inner[2] * 0.3])
+    for _ in range(vp.views):
+        cos_lo, cos_hi = np.cos(np.radians(vp.polar_deg[1])), np.cos(np.radians(vp.polar_deg[0]))
+        theta = np.arccos(rng.uniform(cos_lo, cos_hi))  # uniform on the cap
+        phi = rng.uniform(0, 2 * np.pi)
+        dist = _u(rng, vp.distance_mm)
+        target = target0 + rng.uniform(-vp.lookat_jitter_mm, vp.lookat_jitter_mm, size=3) * [1, 1, 0.5]
+        centre = target + dist * np.array([np.sin(theta) * np.cos(phi), np.sin(theta) * np.sin(phi), np.cos(theta)])
+        R, t = look_at(centre, target, np.radians(_u(rng, vp.roll_deg)))
+        cameras.append(CameraPlan(R.reshape(-1).tolist(), t.tolist()))
+    return cameras
+
+
+def _plan_lights(rng: np.random.Generator, lc: LightConfig) -> list[dict]:
+    """The lights, their total irradiance at the bin split among them at random."""
     n_lights = int(rng.integers(lc.count[0], lc.count[1] + 1))
     shares = rng.dirichlet(np.ones(n_lights)) * _u(rng, lc.irradiance_w_m2)  # W/m^2 per light at the bin
     lights = []
@@ -227,24 +268,4 @@ def plan_scene(
                 "spot_deg": float(rng.uniform(40, 90)),
             }
         )
-    world = {"color": [float(x) for x in rng.uniform(0.4, 1.0, size=3)], "strength": _u(rng, lc.world_strength)}
-    sn = cfg.sensor_noise
-    noise = {
-        "noise_std": [_u(rng, sn.noise_std) for _ in cameras],
-        "blur_sigma_px": [_u(rng, sn.blur_sigma_px) for _ in cameras],
-        "exposure": [_u(rng, sn.exposure) for _ in cameras],
-        "seed": int(rng.integers(2**31)),
-    }
-    return ScenePlan(
-        scene_id=scene_id,
-        attempt=attempt,
-        seed=seed,
-        bin=bin_spec,
-        ground=ground,
-        parts=parts,
-        cameras=cameras,
-        lights=lights,
-        world=world,
-        noise=noise,
-        render_seed=int(rng.integers(2**31)),
-    )
+    return lights

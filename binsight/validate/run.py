@@ -130,7 +130,8 @@ class Context:
     vc: ValidateConfig
     obj: ObjectModel
     predictor: Any  # binsight.infer.predictor.Predictor, or None for the oracle alone
-    params: dict  # rust_core.estimate_poses's keyword arguments
+    params: rust_core.PoseParams
+    twins: np.ndarray | None  # the part's near-symmetry turns, ICP's extra starts
     surface: Surface
     methods: list[str]
 
@@ -216,14 +217,13 @@ def _context(vc: ValidateConfig, data: Path, run: str | Path | None, oracle_only
         obj_id = int(predictor.card["obj_id"])
         keypoints = np.asarray(predictor.card["keypoints_mm"], float)
     obj = load_object(data, obj_id, keypoints, vc.error)
-    params = fusion_params(vc.fusion)
     twins = near_symmetry_twins(obj.mesh, obj.diameter, vc.fusion.twin_max_fraction)
     if len(twins):
-        params["twins"] = twins
         log(f"near-symmetry twins: {len(twins)} (180-degree turns within {vc.fusion.twin_max_fraction} x diameter)")
     methods = [m for m in METHODS if (m == "ours" and not oracle_only) or m == "oracle"
                or (baselines and not oracle_only and m in ("single_view", "pose_fusion"))]
-    return Context(vc, obj, predictor, params, Surface.of(obj.mesh, vc.recrop.surface_points), methods)
+    return Context(vc, obj, predictor, fusion_params(vc.fusion), twins if len(twins) else None,
+                   Surface.of(obj.mesh, vc.recrop.surface_points), methods)
 
 
 def _scene_dirs(data: Path, split: str, vc: ValidateConfig) -> list[Path]:
@@ -251,7 +251,7 @@ def estimate_scene(ctx: Context, scene: TestScene) -> SceneEstimates:
             odets += oracle_detections(scene, v, obj.keypoints, obj.obj_id, vc.oracle,
                                        vc.fusion.max_pixels_per_detection, vc.fusion.seed)
         got.estimates["oracle"] = _refined(
-            multi_view(scene.cameras(), odets, obj.keypoints, obj.index, obj.symmetries, ctx.params), scene,
+            multi_view(scene.cameras(), odets, obj.keypoints, obj.index, obj.symmetries, ctx.params, ctx.twins), scene,
             range(len(scene.views)), ctx)
         got.seconds["oracle"] = time.time() - t0
     return got
@@ -280,7 +280,7 @@ def _baseline_estimates(ctx: Context, scene: TestScene, dets: list[dict], got: S
     """Single-view (each view alone) and pose-level fusion of the single-view poses."""
     obj, vc, V = ctx.obj, ctx.vc, len(scene.views)
     t0 = time.time()
-    per_view = single_view(scene.cameras(), dets, obj.keypoints, obj.index, obj.symmetries, ctx.params)
+    per_view = single_view(scene.cameras(), dets, obj.keypoints, obj.index, obj.symmetries, ctx.params, ctx.twins)
     got.single_view = {v: _refined(e, scene, [v], ctx) for v, e in per_view.items()}
     got.seconds["single_view"] = time.time() - t0
     t0 = time.time()
@@ -347,7 +347,7 @@ def _ours(ctx: Context, scene: TestScene, n: int, dets: list[dict]) -> list[Esti
     obj = ctx.obj
     cams = scene.cameras()[:n]
     sub = [d for d in dets if d["view"] < n]
-    est = multi_view(cams, sub, obj.keypoints, obj.index, obj.symmetries, ctx.params)
+    est = multi_view(cams, sub, obj.keypoints, obj.index, obj.symmetries, ctx.params, ctx.twins)
     if ctx.vc.recrop.enabled and est:
         est = _recropped(ctx, scene, n, cams, sub, est)
     return _refined(est, scene, range(n), ctx)
@@ -377,7 +377,7 @@ def _recropped(ctx: Context, scene: TestScene, n: int, cams: list[dict], sub: li
         for (i, _), d in zip(owned, pred["detections"], strict=True):
             for nd in network_detections({"detections": [d]}, v, vc.fusion.max_pixels_per_detection, rng):
                 recrops.setdefault(i, []).append(nd)
-    est = refine(cams, sub, est, recrops, obj.keypoints, obj.index, obj.symmetries, ctx.params)
+    est = refine(cams, sub, est, recrops, obj.keypoints, obj.index, obj.symmetries, ctx.params, ctx.twins)
     return suppress_duplicates(est, rc.duplicate_radius_fraction * obj.diameter)
 
 

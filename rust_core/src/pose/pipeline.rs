@@ -42,7 +42,11 @@ impl Default for PipelineParams {
             assoc_radius: 10.0,
             views: ViewMode::Detected,
             eps: 1e-4,
-            ransac: RansacParams::default(),
+            // 1000 rather than RANSAC's own 300: more objects found at little cost (docs/method.md).
+            ransac: RansacParams {
+                iterations: 1000,
+                ..RansacParams::default()
+            },
             icp: IcpParams {
                 max_corr_dist: 10.0,
                 max_points: 1000,

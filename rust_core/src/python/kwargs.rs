@@ -36,6 +36,26 @@ impl<'a, 'py> Kw<'a, 'py> {
             None => Ok(default),
         }
     }
+    /// An optional number: absent = `default`, None = None (unlike the other getters, where None
+    /// stands for absent).
+    pub(super) fn optional_f64(
+        &mut self,
+        key: &str,
+        default: Option<f64>,
+    ) -> PyResult<Option<f64>> {
+        self.used.insert(key.to_string());
+        let Some(d) = self.d else {
+            return Ok(default);
+        };
+        match d.get_item(key)? {
+            None => Ok(default),
+            Some(v) if v.is_none() => Ok(None),
+            Some(v) => v
+                .extract::<f64>()
+                .map(Some)
+                .map_err(|_| err(format!("{key}: expected a number or None"))),
+        }
+    }
     pub(super) fn f64(&mut self, key: &str, default: f64) -> PyResult<f64> {
         self.value(key, default, "a number")
     }

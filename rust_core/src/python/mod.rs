@@ -7,6 +7,7 @@ mod geom;
 mod icp;
 mod kwargs;
 mod metrics;
+mod params;
 mod pose;
 mod refine;
 mod score;
@@ -23,8 +24,10 @@ fn rust_core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(icp::icp_py, m)?)?;
     m.add_function(wrap_pyfunction!(pose::associate_detections, m)?)?;
     m.add_function(wrap_pyfunction!(pose::keypoint_uncertainty, m)?)?;
+    m.add_class::<params::PyPoseParams>()?;
     m.add_function(wrap_pyfunction!(pose::ransac_pose, m)?)?;
     m.add_function(wrap_pyfunction!(pose::estimate_poses, m)?)?;
+    m.add_class::<crate::refine::DepthRefineParams>()?;
     m.add_function(wrap_pyfunction!(refine::refine_depth, m)?)?;
     m.add_function(wrap_pyfunction!(score::confidence, m)?)?;
     m.add_function(wrap_pyfunction!(score::fit_confidence, m)?)?;

@@ -3,20 +3,19 @@
 
 use super::convert::{err, ints, np_vec3, pose_of, pts, put_pose, to_py};
 use super::detections::{as_detections, group_of};
-use super::icp::{icp_dict, icp_params, PyModelIndex};
+use super::icp::{icp_dict, PyModelIndex};
 use super::kwargs::Kw;
-use crate::metrics;
+use super::params::PyPoseParams;
 use crate::pose::associate;
 use crate::pose::fusion::{self, Field, ViewMode};
-use crate::pose::pipeline::{self, PipelineParams};
+use crate::pose::pipeline;
 use crate::pose::ransac::{self, Hypothesis, RansacParams};
 use crate::pose::score::ScoreWeights;
 use numpy::PyArray1;
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList};
 
-pub(super) fn ransac_params(kw: &mut Kw<'_, '_>) -> PyResult<RansacParams> {
-    let b = RansacParams::default();
+pub(super) fn ransac_params(kw: &mut Kw<'_, '_>, b: RansacParams) -> PyResult<RansacParams> {
     Ok(RansacParams {
         iterations: kw.usize("iterations", b.iterations)?,
         seed: kw.u64("seed", b.seed)?,
@@ -32,15 +31,14 @@ pub(super) fn ransac_params(kw: &mut Kw<'_, '_>) -> PyResult<RansacParams> {
     })
 }
 
-pub(super) fn view_mode(kw: &mut Kw<'_, '_>) -> PyResult<ViewMode> {
+pub(super) fn view_mode(kw: &mut Kw<'_, '_>, default: ViewMode) -> PyResult<ViewMode> {
     match kw.string("views")? {
         Some(s) => s.parse().map_err(to_py),
-        None => Ok(ViewMode::Detected),
+        None => Ok(default),
     }
 }
 
-pub(super) fn weights(kw: &mut Kw<'_, '_>) -> PyResult<ScoreWeights> {
-    let b = ScoreWeights::default();
+pub(super) fn weights(kw: &mut Kw<'_, '_>, b: ScoreWeights) -> PyResult<ScoreWeights> {
     Ok(ScoreWeights {
         w_kp: kw.f64("w_kp", b.w_kp)?,
         w_rmse: kw.f64("w_rmse", b.w_rmse)?,
@@ -126,9 +124,10 @@ pub(super) fn hyp_dict<'py>(py: Python<'py>, h: &Hypothesis) -> PyResult<Bound<'
 }
 
 /// RANSAC on the candidates of the detections in `group`: up to top_k distinct hypotheses,
-/// best (lowest Σ U) first; [] when there is no pose.
+/// best (lowest Σ U) first; [] when there is no pose. `params`: PoseParams (its RANSAC, views,
+/// eps and symmetry step; None = its defaults).
 #[pyfunction]
-#[pyo3(signature = (cameras, detections, group, model_keypoints, symmetries=None, **kwargs))]
+#[pyo3(signature = (cameras, detections, group, model_keypoints, symmetries=None, params=None))]
 pub(super) fn ransac_pose<'py>(
     py: Python<'py>,
     cameras: &Bound<'py, PyAny>,
@@ -136,20 +135,16 @@ pub(super) fn ransac_pose<'py>(
     group: &Bound<'py, PyAny>,
     model_keypoints: &Bound<'py, PyAny>,
     symmetries: Option<&Bound<'py, PyAny>>,
-    kwargs: Option<&Bound<'py, PyDict>>,
+    params: Option<PyRef<'py, PyPoseParams>>,
 ) -> PyResult<Bound<'py, PyList>> {
     let cams = super::convert::cameras(cameras)?;
     let mut inputs = super::detections::detections(detections)?;
     let dets = as_detections(&mut inputs)?;
     let g = group_of(group, dets.len())?;
     let kps = pts(model_keypoints, "model_keypoints")?;
-    let mut kw = Kw::new(kwargs);
-    let p = ransac_params(&mut kw)?;
-    let eps = kw.f64("eps", 1e-4)?;
-    let mode = view_mode(&mut kw)?;
-    let step = kw.f64("max_sym_disc_step", metrics::DEFAULT_SYM_DISC_STEP)?;
-    kw.finish()?;
-    let syms = super::convert::symmetries(symmetries, step)?;
+    let pp = params.map_or_else(PyPoseParams::default, |p| p.clone());
+    let (p, eps, mode) = (pp.ransac(), pp.eps(), pp.view_mode()?);
+    let syms = super::convert::symmetries(symmetries, pp.step())?;
     let hyps = py
         .detach(|| -> crate::error::Result<Vec<Hypothesis>> {
             let world = fusion::to_world(&cams, &dets)?;
@@ -200,8 +195,12 @@ pub(super) fn given_groups(g: &Bound<'_, PyAny>) -> PyResult<Vec<pipeline::Given
 }
 
 /// The whole method for one object type in one scene; one dict per object with a pose.
+/// `params`: PoseParams (None = its defaults); `twins`: the part's near-symmetries, (S, 4, 4)
+/// model-frame transforms that ICP also starts from; `groups`: given associations (a list of
+/// {"detections": [int], "R", "t"}), fused without associating.
 #[pyfunction]
-#[pyo3(signature = (cameras, detections, model_keypoints, model, symmetries=None, **kwargs))]
+#[pyo3(signature = (cameras, detections, model_keypoints, model, symmetries=None, params=None, twins=None, groups=None))]
+#[allow(clippy::too_many_arguments)]
 pub(super) fn estimate_poses<'py>(
     py: Python<'py>,
     cameras: &Bound<'py, PyAny>,
@@ -209,16 +208,18 @@ pub(super) fn estimate_poses<'py>(
     model_keypoints: &Bound<'py, PyAny>,
     model: &Bound<'py, PyModelIndex>,
     symmetries: Option<&Bound<'py, PyAny>>,
-    kwargs: Option<&Bound<'py, PyDict>>,
+    params: Option<PyRef<'py, PyPoseParams>>,
+    twins: Option<&Bound<'py, PyAny>>,
+    groups: Option<&Bound<'py, PyAny>>,
 ) -> PyResult<Bound<'py, PyList>> {
     let cams = super::convert::cameras(cameras)?;
     let mut inputs = super::detections::detections(detections)?;
     let dets = as_detections(&mut inputs)?;
     let kps = pts(model_keypoints, "model_keypoints")?;
-    let mut kw = Kw::new(kwargs);
-    let (step, p, groups) = pipeline_kwargs(&mut kw)?;
-    kw.finish()?;
-    let syms = super::convert::symmetries(symmetries, step)?;
+    let pp = params.map_or_else(PyPoseParams::default, |p| p.clone());
+    let p = pp.to_core(super::convert::symmetries(twins, pp.step())?)?;
+    let groups = groups.map(given_groups).transpose()?;
+    let syms = super::convert::symmetries(symmetries, pp.step())?;
     let m = &model.get().inner;
     let est = py
         .detach(|| {
@@ -226,33 +227,6 @@ pub(super) fn estimate_poses<'py>(
         })
         .map_err(to_py)?;
     estimates_list(py, &est)
-}
-
-/// The pipeline's keyword parameters: the symmetry step (also for `twins`), the parameters and
-/// the given groups, each defaulting to `PipelineParams::default()`'s.
-fn pipeline_kwargs(
-    kw: &mut Kw<'_, '_>,
-) -> PyResult<(f64, PipelineParams, Option<Vec<pipeline::GivenGroup>>)> {
-    let b = PipelineParams::default();
-    let step = kw.f64("max_sym_disc_step", metrics::DEFAULT_SYM_DISC_STEP)?;
-    let p = PipelineParams {
-        assoc_radius: kw.f64("assoc_radius", b.assoc_radius)?,
-        views: view_mode(kw)?,
-        eps: kw.f64("eps", b.eps)?,
-        ransac: ransac_params(kw)?,
-        icp: icp_params(kw, b.icp.clone())?,
-        cloud_keep_fraction: kw.f64("cloud_keep_fraction", b.cloud_keep_fraction)?,
-        cloud_max_uncertainty: kw.f64("cloud_max_uncertainty", b.cloud_max_uncertainty)?,
-        icp_hypotheses: kw.usize("icp_hypotheses", b.icp_hypotheses)?,
-        max_uncertainty_views: kw.usize("max_uncertainty_views", b.max_uncertainty_views)?,
-        weights: weights(kw)?,
-        twins: super::convert::symmetries(kw.get("twins")?.as_ref(), step)?,
-    };
-    let groups = match kw.get("groups")? {
-        Some(g) => Some(given_groups(&g)?),
-        None => None,
-    };
-    Ok((step, p, groups))
 }
 
 /// One dict per estimated object: the pose, its scores, the ICP result and the hypotheses.

@@ -12,21 +12,53 @@ use pyo3::types::{PyDict, PyList};
 /// One view's depth, width, height and optional grey image, as copied from Python.
 type ViewImages = (Vec<f32>, usize, usize, Option<Vec<f32>>);
 
+#[pymethods]
+impl refine::DepthRefineParams {
+    /// The product's defaults; keyword arguments set fields by name (an unknown name is an error).
+    #[new]
+    #[pyo3(signature = (**kwargs))]
+    fn py_new(kwargs: Option<&Bound<'_, PyDict>>) -> PyResult<Self> {
+        with_kwargs(refine::DepthRefineParams::default(), kwargs)
+    }
+
+    /// Depth alone over 4 iterations (no outline, creases or search), then the keyword arguments.
+    #[staticmethod]
+    #[pyo3(name = "depth_only", signature = (**kwargs))]
+    fn py_depth_only(kwargs: Option<&Bound<'_, PyDict>>) -> PyResult<Self> {
+        with_kwargs(refine::DepthRefineParams::depth_only(), kwargs)
+    }
+
+    fn __repr__(&self) -> String {
+        format!("{self:?}")
+    }
+}
+
+fn with_kwargs(
+    base: refine::DepthRefineParams,
+    kwargs: Option<&Bound<'_, PyDict>>,
+) -> PyResult<refine::DepthRefineParams> {
+    let mut kw = Kw::new(kwargs);
+    let p = refine_params(&mut kw, base)?;
+    kw.finish()?;
+    Ok(p)
+}
+
 /// Polishes every pose of one scene's estimates against the views' sensor depth along the rays
-/// (rust_core::depth_refine) and, with edge_weight > 0, the edges of their grey images. `views`:
+/// (rust_core::refine) and, with edge_weight > 0, the edges of their grey images. `views`:
 /// dicts with cam_K, cam_R_w2c, cam_t_w2c, "depth" (H, W) in mm (0 = none) and optional "gray"
 /// (H, W); `vertices` (N, 3) / `faces` (M, 3): the model mesh; `poses`: (R, t) model-to-world
-/// pairs. One dict per pose: R, t, success, pixels, rmse, edges, iterations and support (the turn
-/// search's score of the kept pose within tau_end; None where no search ran).
+/// pairs; `params`: DepthRefineParams (None = its defaults). One dict per pose: R, t, success,
+/// pixels, rmse, edges, iterations and support (the turn search's score of the kept pose within
+/// tau_end; None where no search ran).
 #[pyfunction]
-#[pyo3(signature = (views, vertices, faces, poses, **kwargs))]
+#[pyo3(signature = (views, vertices, faces, poses, params=None))]
 pub(super) fn refine_depth<'py>(
     py: Python<'py>,
     views: &Bound<'py, PyAny>,
     vertices: &Bound<'py, PyAny>,
     faces: &Bound<'py, PyAny>,
     poses: &Bound<'py, PyAny>,
-    kwargs: Option<&Bound<'py, PyDict>>,
+    params: Option<PyRef<'py, refine::DepthRefineParams>>,
 ) -> PyResult<Bound<'py, PyList>> {
     let (vv, ff) = mesh_arrays(vertices, faces, "mesh")?;
     let mesh = refine::Mesh::new(vv, ff).map_err(to_py)?;
@@ -38,9 +70,7 @@ pub(super) fn refine_depth<'py>(
         depths.push(images);
     }
     let ps = pose_pairs(poses)?;
-    let mut kw = Kw::new(kwargs);
-    let p = refine_params(&mut kw)?;
-    kw.finish()?;
+    let p = params.map_or_else(refine::DepthRefineParams::default, |p| p.clone());
     let dv: Vec<refine::DepthView> = cams
         .iter()
         .zip(&depths)
@@ -109,9 +139,11 @@ fn pose_pairs(poses: &Bound<'_, PyAny>) -> PyResult<Vec<Pose>> {
     Ok(ps)
 }
 
-/// The refinement's keyword parameters, each defaulting to `DepthRefineParams::default()`'s.
-fn refine_params(kw: &mut Kw<'_, '_>) -> PyResult<refine::DepthRefineParams> {
-    let b = refine::DepthRefineParams::default();
+/// The refinement's parameters from keyword arguments, each defaulting to `b`'s.
+fn refine_params(
+    kw: &mut Kw<'_, '_>,
+    b: refine::DepthRefineParams,
+) -> PyResult<refine::DepthRefineParams> {
     Ok(refine::DepthRefineParams {
         iterations: kw.usize("iterations", b.iterations)?,
         tau_start: kw.f64("tau_start", b.tau_start)?,
@@ -140,21 +172,14 @@ fn refine_params(kw: &mut Kw<'_, '_>) -> PyResult<refine::DepthRefineParams> {
         search_margin: kw.f64("search_margin", b.search_margin)?,
         search_margin_fraction: kw.f64("search_margin_fraction", b.search_margin_fraction)?,
         search_iterations: kw.usize("search_iterations", b.search_iterations)?,
-        search_outline_weight: kw.value(
-            "search_outline_weight",
-            b.search_outline_weight,
-            "a number or None",
-        )?,
-        search_outline_focal_px: kw.value(
-            "search_outline_focal_px",
-            b.search_outline_focal_px,
-            "a number or None",
-        )?,
+        search_outline_weight: kw.optional_f64("search_outline_weight", b.search_outline_weight)?,
+        search_outline_focal_px: kw
+            .optional_f64("search_outline_focal_px", b.search_outline_focal_px)?,
         search_finalists: kw.usize("search_finalists", b.search_finalists)?,
         search_crease_weight: kw.f64("search_crease_weight", b.search_crease_weight)?,
         search_crease_deg: kw.f64("search_crease_deg", b.search_crease_deg)?,
         crease_weight: kw.f64("crease_weight", b.crease_weight)?,
-        crease_focal_px: kw.value("crease_focal_px", b.crease_focal_px, "a number or None")?,
+        crease_focal_px: kw.optional_f64("crease_focal_px", b.crease_focal_px)?,
         crease_clear_px: kw.f64("crease_clear_px", b.crease_clear_px)?,
     })
 }

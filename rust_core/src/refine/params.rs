@@ -2,7 +2,13 @@
 
 use crate::error::{positive, CoreError, Result};
 
+/// The product's defaults are `Default`'s (the config schema is checked against them); tests start
+/// from [`DepthRefineParams::depth_only`].
 #[derive(Debug, Clone, PartialEq)]
+#[cfg_attr(
+    feature = "python",
+    pyo3::pyclass(get_all, set_all, module = "rust_core", from_py_object)
+)]
 pub struct DepthRefineParams {
     pub iterations: usize,
     /// Agreement band (mm) between measured and rendered depth: first and last iteration.
@@ -98,7 +104,31 @@ pub struct DepthRefineParams {
 }
 
 impl Default for DepthRefineParams {
+    /// Depth, outline and creases over 40 iterations, with the turn search where the stereo sees
+    /// little (docs/method.md gives the measurements behind each value).
     fn default() -> Self {
+        DepthRefineParams {
+            iterations: 40,
+            min_pixels: 100,
+            edge_weight: 4.0,
+            search_steps: 3,
+            search_refine_each: true,
+            search_below_pixels: 5000,
+            search_rounds: 3,
+            search_iterations: 10,
+            search_outline_weight: Some(16.0),
+            search_outline_focal_px: Some(1083.0),
+            search_crease_weight: 1.0,
+            crease_weight: 1.0,
+            crease_focal_px: Some(1083.0),
+            ..DepthRefineParams::depth_only()
+        }
+    }
+}
+
+impl DepthRefineParams {
+    /// Depth alone over 4 iterations: no outline, creases or search.
+    pub fn depth_only() -> Self {
         DepthRefineParams {
             iterations: 4,
             tau_start: 5.0,

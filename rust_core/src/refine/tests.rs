@@ -88,7 +88,7 @@ fn views<'a>(cams: &'a [Camera], depths: &'a [Vec<f32>]) -> Vec<DepthView<'a>> {
 fn to_convergence() -> DepthRefineParams {
     DepthRefineParams {
         iterations: 30,
-        ..Default::default()
+        ..DepthRefineParams::depth_only()
     }
 }
 
@@ -165,7 +165,7 @@ fn without_enough_depth_the_pose_is_left_as_it_was() {
         &mesh,
         &views(&cams, &depths),
         &[start],
-        &DepthRefineParams::default(),
+        &DepthRefineParams::depth_only(),
     )
     .unwrap()[0];
     assert!(!r.success);
@@ -493,7 +493,7 @@ fn bad_parameters_and_inputs_are_errors_naming_the_field() {
     let start = [synth::pose(0.3, Vector3::zeros())];
     let bad = DepthRefineParams {
         tau_end: 6.0,
-        ..Default::default()
+        ..DepthRefineParams::depth_only()
     };
     let e = refine_depth(&mesh, &views(&cams, &good), &start, &bad).unwrap_err();
     assert!(e.to_string().contains("tau_end"), "{e}");
@@ -502,7 +502,7 @@ fn bad_parameters_and_inputs_are_errors_naming_the_field() {
         &mesh,
         &views(&cams, &short),
         &start,
-        &DepthRefineParams::default(),
+        &DepthRefineParams::depth_only(),
     )
     .unwrap_err();
     assert!(e.to_string().contains("views[0].depth"), "{e}");
@@ -514,7 +514,7 @@ fn bad_parameters_and_inputs_are_errors_naming_the_field() {
         &mesh,
         &views(&cams, &good),
         &nan,
-        &DepthRefineParams::default(),
+        &DepthRefineParams::depth_only(),
     )
     .unwrap_err();
     assert!(e.to_string().contains("poses[0]"), "{e}");
@@ -598,7 +598,7 @@ fn the_outline_tells_a_barely_seen_plate_from_a_turn_onto_the_floor() {
     let (plate, cam, depth, gray, truth, turn) = a_barely_seen_plate_on_a_floor();
     let p = DepthRefineParams {
         edge_weight: 4.0,
-        ..Default::default()
+        ..DepthRefineParams::depth_only()
     };
     let view = [grey_view(&cam, &depth, &gray)];
     let grads = [Some(Gradient::new(&gray, 640, 480, p.edge_sigma_px))];
@@ -645,7 +645,7 @@ fn an_oblique_block(top: f32, side: f32) -> (Mesh, Camera, Vec<f32>, Vec<f32>) {
 fn creases_count_in_the_searchs_score_plus_on_an_image_edge_and_minus_on_none() {
     let base = DepthRefineParams {
         edge_weight: 4.0,
-        ..Default::default()
+        ..DepthRefineParams::depth_only()
     };
     let with = |w: f64| DepthRefineParams {
         search_crease_weight: w,
@@ -768,7 +768,7 @@ fn the_searchs_outline_weight_sets_what_the_outline_counts_in_its_score_alone() 
     let view = [grey_view(&cam, &depth, &gray)];
     let base = DepthRefineParams {
         edge_weight: 4.0,
-        ..Default::default()
+        ..DepthRefineParams::depth_only()
     };
     let grads = [Some(Gradient::new(&gray, 640, 480, base.edge_sigma_px))];
     let with = |w: Option<f64>| DepthRefineParams {
@@ -826,11 +826,11 @@ fn a_grey_image_of_the_wrong_size_is_an_error_naming_it() {
     let gray = vec![0f32; 100];
     let view = [grey_view(&cam, &depth, &gray)];
     let start = [Pose::new(Matrix3::identity(), Vector3::zeros())];
-    let e = refine_depth(&mesh, &view, &start, &DepthRefineParams::default()).unwrap_err();
+    let e = refine_depth(&mesh, &view, &start, &DepthRefineParams::depth_only()).unwrap_err();
     assert!(e.to_string().contains("views[0].gray"), "{e}");
     let bad = DepthRefineParams {
         edge_weight: -1.0,
-        ..Default::default()
+        ..DepthRefineParams::depth_only()
     };
     let e = refine_depth(&mesh, &view[..0], &start, &bad).unwrap_err();
     assert!(e.to_string().contains("edge_weight"), "{e}");
