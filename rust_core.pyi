@@ -1,7 +1,7 @@
 """Type stubs for the rust_core extension module (binsight's geometry core); checked against the module by
 mypy's stubtest in `make test`, the result dicts' keys by tests/test_rust_core_stub.py."""
 
-from typing import Any, NotRequired, TypedDict, final
+from typing import Any, NotRequired, TypedDict, Unpack, final
 
 import numpy as np
 import numpy.typing as npt
@@ -119,6 +119,22 @@ class DepthRefineParams:
     def __new__(cls, **kwargs: Any) -> DepthRefineParams: ...
     @staticmethod
     def depth_only(**kwargs: Any) -> DepthRefineParams: ...
+
+class IcpOptions(TypedDict, total=False):
+    """ICP's keyword options; absent = the default after the colon."""
+
+    max_iterations: int  # 30
+    max_corr_dist: float  # 20.0
+    min_corr_dist: float  # 1.0
+    shrink: float  # 0.7
+    kernel: str  # "tukey" | "huber" | "l2"
+    kernel_scale: float  # 1.0
+    eps_rotation: float  # 1e-6
+    eps_translation: float  # 1e-4
+    inlier_dist: float  # 2.0
+    min_inlier_fraction: float  # 0.8
+    max_points: int  # 0 = all
+    coarse_points: int  # iterate on this many until the correspondence distance settles; 0 = all
 
 # --- results ------------------------------------------------------------------------------------
 
@@ -247,47 +263,10 @@ class ModelIndex:
     def num_points(self) -> int: ...
     @property
     def bbox_diagonal(self) -> float: ...
-    def icp(
-        self,
-        scene: _Array,
-        R: _Array,
-        t: _Array,
-        *,
-        max_iterations: int = 30,
-        max_corr_dist: float = 20.0,
-        min_corr_dist: float = 1.0,
-        shrink: float = 0.7,
-        kernel: str = "tukey",
-        kernel_scale: float = 1.0,
-        eps_rotation: float = 1e-6,
-        eps_translation: float = 1e-4,
-        inlier_dist: float = 2.0,
-        min_inlier_fraction: float = 0.8,
-        max_points: int = 0,
-        coarse_points: int = 0,
-    ) -> IcpResult:
-        """Point-to-plane ICP of the world cloud from model->world (R, t); max_points 0 = all;
-        coarse_points: iterate on a subsample of this many until the correspondence distance settles."""
+    def icp(self, scene: _Array, R: _Array, t: _Array, **options: Unpack[IcpOptions]) -> IcpResult:
+        """Point-to-plane ICP of the world cloud from model->world (R, t)."""
 
-def icp(
-    model: ModelIndex,
-    scene: _Array,
-    R: _Array,
-    t: _Array,
-    *,
-    max_iterations: int = 30,
-    max_corr_dist: float = 20.0,
-    min_corr_dist: float = 1.0,
-    shrink: float = 0.7,
-    kernel: str = "tukey",
-    kernel_scale: float = 1.0,
-    eps_rotation: float = 1e-6,
-    eps_translation: float = 1e-4,
-    inlier_dist: float = 2.0,
-    min_inlier_fraction: float = 0.8,
-    max_points: int = 0,
-    coarse_points: int = 0,
-) -> IcpResult:
+def icp(model: ModelIndex, scene: _Array, R: _Array, t: _Array, **options: Unpack[IcpOptions]) -> IcpResult:
     """Same as model.icp(scene, R, t, ...)."""
 
 # --- pose estimation ----------------------------------------------------------------------------

@@ -20,7 +20,8 @@ def _typed_dicts() -> dict[str, tuple[set[str], set[str]]]:
     """TypedDict name -> (required keys, NotRequired keys), read from the stub."""
     out = {}
     for node in ast.parse(STUB.read_text()).body:
-        if isinstance(node, ast.ClassDef) and any(getattr(b, "id", None) == "TypedDict" for b in node.bases):
+        bases = [getattr(b, "id", None) for b in getattr(node, "bases", [])]
+        if isinstance(node, ast.ClassDef) and "TypedDict" in bases and node.name != "IcpOptions":  # results only
             fields = [s for s in node.body if isinstance(s, ast.AnnAssign)]
             optional = {f.target.id for f in fields if "NotRequired" in ast.unparse(f.annotation)}
             out[node.name] = ({f.target.id for f in fields} - optional, optional)

@@ -8,6 +8,9 @@
 //!
 //! The bindings (`python`) depend on these modules, never the reverse.
 
+// Functions fit on a screen; the threshold lives in the workspace's clippy.toml.
+#![warn(clippy::too_many_lines)]
+
 pub mod error;
 pub mod geom;
 pub mod metrics;

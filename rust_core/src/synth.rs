@@ -1,6 +1,9 @@
 //! Synthetic multi-view scenes for the tests: cameras on a cone above the objects, Gaussian
 //! heatmaps at the projected keypoints and keypoint votes with a given outlier ratio.
 
+// Test code: a scene or scenario reads best whole, so the length limit does not apply here.
+#![allow(clippy::too_many_lines)]
+
 use crate::geom::camera::Camera;
 use crate::geom::transform::{Pose, Rng};
 use crate::pose::fusion::{Candidate, CropBox, Detection, Heatmaps};

@@ -13,6 +13,17 @@ const DEGENERATE: f64 = 1e-10;
 /// Errors on fewer than 3 pairs, length mismatch, non-finite values, zero total weight, or
 /// collinear/coincident point sets.
 pub fn kabsch(src: &[Vector3<f64>], dst: &[Vector3<f64>], weights: Option<&[f64]>) -> Result<Pose> {
+    check_pairs(src, dst, weights)?;
+    let (cs, cd) = weighted_centroids(src, dst, weights)?;
+    let mut h = Matrix3::zeros();
+    for i in 0..src.len() {
+        h += (src[i] - cs) * (dst[i] - cd).transpose() * weight_at(weights, i);
+    }
+    let r = rotation_of_covariance(&h)?;
+    Ok(Pose::new(r, cd - r * cs))
+}
+
+fn check_pairs(src: &[Vector3<f64>], dst: &[Vector3<f64>], weights: Option<&[f64]>) -> Result<()> {
     if src.len() != dst.len() {
         return Err(CoreError::input(
             "dst",
@@ -40,12 +51,25 @@ pub fn kabsch(src: &[Vector3<f64>], dst: &[Vector3<f64>], weights: Option<&[f64]
             ));
         }
     }
-    let w_at = |i: usize| weights.map_or(1.0, |w| w[i]);
+    Ok(())
+}
+
+/// Weight of pair `i`: 1 when unweighted.
+fn weight_at(weights: Option<&[f64]>, i: usize) -> f64 {
+    weights.map_or(1.0, |w| w[i])
+}
+
+/// Weighted centroids of `src` and `dst`; errors on zero total weight or non-finite points.
+fn weighted_centroids(
+    src: &[Vector3<f64>],
+    dst: &[Vector3<f64>],
+    weights: Option<&[f64]>,
+) -> Result<(Vector3<f64>, Vector3<f64>)> {
     let mut wsum = 0.0;
     let mut cs = Vector3::zeros();
     let mut cd = Vector3::zeros();
     for i in 0..src.len() {
-        let w = w_at(i);
+        let w = weight_at(weights, i);
         wsum += w;
         cs += src[i] * w;
         cd += dst[i] * w;
@@ -58,10 +82,12 @@ pub fn kabsch(src: &[Vector3<f64>], dst: &[Vector3<f64>], weights: Option<&[f64]
     }
     cs /= wsum;
     cd /= wsum;
-    let mut h = Matrix3::zeros();
-    for i in 0..src.len() {
-        h += (src[i] - cs) * (dst[i] - cd).transpose() * w_at(i);
-    }
+    Ok((cs, cd))
+}
+
+/// The proper rotation maximising tr(R·H) for the cross-covariance `h`; errors when the point
+/// sets are collinear or coincident.
+fn rotation_of_covariance(h: &Matrix3<f64>) -> Result<Matrix3<f64>> {
     let svd = h.svd(true, true);
     let (u, vt) = match (svd.u, svd.v_t) {
         (Some(u), Some(vt)) => (u, vt),
@@ -90,8 +116,7 @@ pub fn kabsch(src: &[Vector3<f64>], dst: &[Vector3<f64>], weights: Option<&[f64]
                 );
         d[(imin, imin)] = -1.0;
     }
-    let r = v * d * u.transpose();
-    Ok(Pose::new(r, cd - r * cs))
+    Ok(v * d * u.transpose())
 }
 
 #[cfg(test)]

@@ -54,8 +54,22 @@ fn draw(
     depth: &mut [f32],
     index: &mut [i32],
 ) {
-    let proj: Vec<Option<(f64, f64, f64)>> = inst
-        .vertices
+    let proj = project(k, inst);
+    for (fi, f) in inst.faces.iter().enumerate() {
+        let id = id.unwrap_or(fi as i32);
+        let (Some(a), Some(b), Some(c)) = (proj[f[0]], proj[f[1]], proj[f[2]]) else {
+            continue; // behind the near plane: parts are always well in front of the camera
+        };
+        draw_triangle([a, b, c], id, width, height, depth, index);
+    }
+}
+
+/// A vertex in the image: (u, v, camera z).
+type Projected = (f64, f64, f64);
+
+/// Each vertex's image point and depth; `None` behind the near plane.
+fn project(k: &Matrix3<f64>, inst: &Instance) -> Vec<Option<Projected>> {
+    inst.vertices
         .iter()
         .map(|v| {
             if v[2] <= NEAR_MM {
@@ -64,45 +78,50 @@ fn draw(
             let p = k * Vector3::new(v[0], v[1], v[2]);
             Some((p.x / p.z, p.y / p.z, v[2]))
         })
-        .collect();
-    for (fi, f) in inst.faces.iter().enumerate() {
-        let id = id.unwrap_or(fi as i32);
-        let (Some(a), Some(b), Some(c)) = (proj[f[0]], proj[f[1]], proj[f[2]]) else {
-            continue; // behind the near plane: parts are always well in front of the camera
-        };
-        let area = (b.0 - a.0) * (c.1 - a.1) - (b.1 - a.1) * (c.0 - a.0);
-        if area.abs() < 1e-12 {
-            continue;
-        }
-        let x0 = a.0.min(b.0).min(c.0).ceil().max(0.0) as i64;
-        let x1 = a.0.max(b.0).max(c.0).floor().min(width as f64 - 1.0) as i64;
-        let y0 = a.1.min(b.1).min(c.1).ceil().max(0.0) as i64;
-        let y1 = a.1.max(b.1).max(c.1).floor().min(height as f64 - 1.0) as i64;
-        if x0 > x1 || y0 > y1 {
-            continue;
-        }
-        let inv = 1.0 / area;
-        let (iza, izb, izc) = (1.0 / a.2, 1.0 / b.2, 1.0 / c.2);
-        for y in y0..=y1 {
-            let py = y as f64;
-            for x in x0..=x1 {
-                let px = x as f64;
-                // Barycentric weights; all of one sign inside. Ties on shared edges go to both
-                // triangles, which is harmless for a z-buffer.
-                let w0 = ((b.0 - px) * (c.1 - py) - (b.1 - py) * (c.0 - px)) * inv;
-                let w1 = ((c.0 - px) * (a.1 - py) - (c.1 - py) * (a.0 - px)) * inv;
-                let w2 = 1.0 - w0 - w1;
-                if w0 < 0.0 || w1 < 0.0 || w2 < 0.0 {
-                    continue;
-                }
-                // 1/z is affine in screen space under perspective projection.
-                let z = 1.0 / (w0 * iza + w1 * izb + w2 * izc);
-                let i = y as usize * width + x as usize;
-                let zf = z as f32;
-                if index[i] < 0 || zf < depth[i] {
-                    depth[i] = zf;
-                    index[i] = id;
-                }
+        .collect()
+}
+
+/// Z-buffers one projected triangle: each pixel inside it takes `id` where it is nearer.
+fn draw_triangle(
+    [a, b, c]: [Projected; 3],
+    id: i32,
+    width: usize,
+    height: usize,
+    depth: &mut [f32],
+    index: &mut [i32],
+) {
+    let area = (b.0 - a.0) * (c.1 - a.1) - (b.1 - a.1) * (c.0 - a.0);
+    if area.abs() < 1e-12 {
+        return;
+    }
+    let x0 = a.0.min(b.0).min(c.0).ceil().max(0.0) as i64;
+    let x1 = a.0.max(b.0).max(c.0).floor().min(width as f64 - 1.0) as i64;
+    let y0 = a.1.min(b.1).min(c.1).ceil().max(0.0) as i64;
+    let y1 = a.1.max(b.1).max(c.1).floor().min(height as f64 - 1.0) as i64;
+    if x0 > x1 || y0 > y1 {
+        return;
+    }
+    let inv = 1.0 / area;
+    let (iza, izb, izc) = (1.0 / a.2, 1.0 / b.2, 1.0 / c.2);
+    for y in y0..=y1 {
+        let py = y as f64;
+        for x in x0..=x1 {
+            let px = x as f64;
+            // Barycentric weights; all of one sign inside. Ties on shared edges go to both
+            // triangles, which is harmless for a z-buffer.
+            let w0 = ((b.0 - px) * (c.1 - py) - (b.1 - py) * (c.0 - px)) * inv;
+            let w1 = ((c.0 - px) * (a.1 - py) - (c.1 - py) * (a.0 - px)) * inv;
+            let w2 = 1.0 - w0 - w1;
+            if w0 < 0.0 || w1 < 0.0 || w2 < 0.0 {
+                continue;
+            }
+            // 1/z is affine in screen space under perspective projection.
+            let z = 1.0 / (w0 * iza + w1 * izb + w2 * izc);
+            let i = y as usize * width + x as usize;
+            let zf = z as f32;
+            if index[i] < 0 || zf < depth[i] {
+                depth[i] = zf;
+                index[i] = id;
             }
         }
     }

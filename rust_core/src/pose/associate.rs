@@ -129,15 +129,8 @@ pub fn associate_centres(
             "centres do not match detections",
         ));
     }
-    let mut centres: Vec<(usize, Option<Vector3<f64>>, usize)> = centres
-        .into_iter()
-        .enumerate()
-        .map(|(i, (c, n))| (i, c, n))
-        .collect();
-    // More votes first: a well-seen detection anchors its group. Ties keep input order.
-    centres.sort_by(|a, b| b.2.cmp(&a.2).then(a.0.cmp(&b.0)));
-    let mut groups: Vec<(Group, Vector3<f64>, f64)> = Vec::new();
-    for (i, c, n) in centres {
+    let mut groups: Vec<Growing> = Vec::new();
+    for (i, c, n) in most_votes_first(centres) {
         let view = dets[i].view;
         let Some(c) = c else {
             groups.push((
@@ -150,25 +143,9 @@ pub fn associate_centres(
             ));
             continue;
         };
-        let mut best: Option<(usize, f64)> = None;
-        for (gi, (g, gc, gw)) in groups.iter().enumerate() {
-            if *gw == 0.0 || g.detections.iter().any(|&d| dets[d].view == view) {
-                continue;
-            }
-            let dist = (gc - c).norm();
-            if dist < radius && best.is_none_or(|(_, b)| dist < b) {
-                best = Some((gi, dist));
-            }
-        }
         let w = n as f64;
-        match best {
-            Some((gi, _)) => {
-                let (g, gc, gw) = &mut groups[gi];
-                g.detections.push(i);
-                *gc = (*gc * *gw + c * w) / (*gw + w);
-                *gw += w;
-                g.centre = Some(*gc);
-            }
+        match nearest_open_group(&groups, dets, view, &c, radius) {
+            Some(gi) => join(&mut groups[gi], i, &c, w),
             None => groups.push((
                 Group {
                     detections: vec![i],
@@ -186,6 +163,55 @@ pub fn associate_centres(
             g
         })
         .collect())
+}
+
+/// A group being built: the group, its running vote-weighted centre and its total weight (0 for a
+/// group without a centre, which no detection joins).
+type Growing = (Group, Vector3<f64>, f64);
+
+/// (detection index, centre, votes), more votes first: a well-seen detection anchors its group.
+/// Ties keep input order.
+fn most_votes_first(
+    centres: Vec<(Option<Vector3<f64>>, usize)>,
+) -> Vec<(usize, Option<Vector3<f64>>, usize)> {
+    let mut centres: Vec<(usize, Option<Vector3<f64>>, usize)> = centres
+        .into_iter()
+        .enumerate()
+        .map(|(i, (c, n))| (i, c, n))
+        .collect();
+    centres.sort_by(|a, b| b.2.cmp(&a.2).then(a.0.cmp(&b.0)));
+    centres
+}
+
+/// The group with a centre nearest `c` within `radius` that has no detection of `view` yet
+/// (the first of equally near ones).
+fn nearest_open_group(
+    groups: &[Growing],
+    dets: &[Detection<'_>],
+    view: usize,
+    c: &Vector3<f64>,
+    radius: f64,
+) -> Option<usize> {
+    let mut best: Option<(usize, f64)> = None;
+    for (gi, (g, gc, gw)) in groups.iter().enumerate() {
+        if *gw == 0.0 || g.detections.iter().any(|&d| dets[d].view == view) {
+            continue;
+        }
+        let dist = (gc - c).norm();
+        if dist < radius && best.is_none_or(|(_, b)| dist < b) {
+            best = Some((gi, dist));
+        }
+    }
+    best.map(|(gi, _)| gi)
+}
+
+/// Adds detection `i` with centre `c` and weight `w` to a group, moving its centre.
+fn join(group: &mut Growing, i: usize, c: &Vector3<f64>, w: f64) {
+    let (g, gc, gw) = group;
+    g.detections.push(i);
+    *gc = (*gc * *gw + c * w) / (*gw + w);
+    *gw += w;
+    g.centre = Some(*gc);
 }
 
 #[cfg(test)]

@@ -259,6 +259,20 @@ impl Acc {
         self.n += o.n;
         self.d2 += o.d2;
     }
+
+    /// Adds one correspondence's Jacobian row [q × n, n] with weight `w` and residual `r`.
+    #[inline]
+    fn add_row(&mut self, qxn: &Vector3<f64>, n: &Vector3<f64>, w: f64, r: f64) {
+        let jv = [qxn.x, qxn.y, qxn.z, n.x, n.y, n.z];
+        let mut k = 0;
+        for r0 in 0..6 {
+            for c0 in r0..6 {
+                self.h[k] += w * jv[r0] * jv[c0];
+                k += 1;
+            }
+            self.g[r0] += w * jv[r0] * r;
+        }
+    }
 }
 
 /// Chunk size for the parallel accumulation. Fixed chunks, summed in order, keep the result
@@ -333,12 +347,7 @@ pub fn icp(
     init: &Pose,
     p: &IcpParams,
 ) -> Result<IcpResult> {
-    p.validate()?;
-    check_pose(init, "init")?;
-    if scene.is_empty() {
-        return Err(CoreError::input("scene", "scene cloud is empty"));
-    }
-    check_finite(scene, "scene")?;
+    check_icp_inputs(scene, init, p)?;
     let pts = subsample(scene, p.max_points);
     let coarse = if p.coarse_points > 0 && p.coarse_points < pts.len() {
         subsample(&pts, p.coarse_points)
@@ -356,91 +365,18 @@ pub fn icp(
     let mut fine = coarse.is_empty();
     while iterations < p.max_iterations {
         iterations += 1;
-        let c = p.kernel_scale * dmax;
-        let d2max = dmax * dmax;
         let (set, last) = if fine {
             (&pts, &mut prev)
         } else {
             (&coarse, &mut prev_coarse)
         };
-        let parts: Vec<Acc> = set
-            .par_chunks(CHUNK)
-            .zip(last.par_chunks_mut(CHUNK))
-            .map(|(chunk, prev)| {
-                let mut acc = Acc::default();
-                for (s, pj) in chunk.iter().zip(prev.iter_mut()) {
-                    let q = a.apply(s);
-                    // The last match, moved by the update, bounds the nearest distance.
-                    let bound = match *pj {
-                        u32::MAX => d2max,
-                        j => ((q - model.points[j as usize]).norm_squared() * (1.0 + 1e-9) + 1e-12)
-                            .min(d2max),
-                    };
-                    let Some((j, _)) = model.nearest_within(&q, bound) else {
-                        *pj = u32::MAX;
-                        continue;
-                    };
-                    *pj = j as u32;
-                    let n = model.normals[j];
-                    let r = n.dot(&(q - model.points[j]));
-                    let w = p.kernel.weight(r, c);
-                    acc.n += 1;
-                    acc.d2 += r * r;
-                    if w == 0.0 {
-                        continue;
-                    }
-                    let qxn = q.cross(&n);
-                    let jv = [qxn.x, qxn.y, qxn.z, n.x, n.y, n.z];
-                    let mut k = 0;
-                    for r0 in 0..6 {
-                        for c0 in r0..6 {
-                            acc.h[k] += w * jv[r0] * jv[c0];
-                            k += 1;
-                        }
-                        acc.g[r0] += w * jv[r0] * r;
-                    }
-                }
-                acc
-            })
-            .collect();
-        let mut acc = Acc::default();
-        for part in &parts {
-            acc.merge(part);
-        }
-        if acc.n < 6 {
+        let acc = accumulate(model, set, last, &a, dmax, p);
+        let Some((w, v)) = gauss_newton_step(&acc) else {
             break;
-        }
-        let mut h = Matrix6::zeros();
-        let mut k = 0;
-        for r0 in 0..6 {
-            for c0 in r0..6 {
-                h[(r0, c0)] = acc.h[k];
-                h[(c0, r0)] = acc.h[k];
-                k += 1;
-            }
-        }
-        // Tiny damping so that degenerate geometry (a plane) gives a minimum-norm step, not NaN.
-        let damp = 1e-9 * (h.trace() / 6.0).max(1e-12);
-        for i in 0..6 {
-            h[(i, i)] += damp;
-        }
-        let g = Vector6::from_row_slice(&acc.g);
-        let x = match h.cholesky() {
-            Some(ch) => -ch.solve(&g),
-            None => break,
         };
-        if !x.iter().all(|v| v.is_finite()) {
-            break;
-        }
-        let w = Vector3::new(x[0], x[1], x[2]);
-        let v = Vector3::new(x[3], x[4], x[5]);
         let delta = Pose::new(exp_so3(&w), v);
         a = delta.compose(&a);
-        let rms = (acc.d2 / acc.n as f64).sqrt();
-        let next = (dmax * p.shrink)
-            .max(3.0 * rms)
-            .min(dmax)
-            .max(p.min_corr_dist);
+        let next = next_corr_dist(dmax, &acc, p);
         let settled = next >= dmax * 0.999;
         dmax = next;
         if !fine {
@@ -465,6 +401,117 @@ pub fn icp(
         converged,
         success,
     })
+}
+
+fn check_icp_inputs(scene: &[Vector3<f64>], init: &Pose, p: &IcpParams) -> Result<()> {
+    p.validate()?;
+    check_pose(init, "init")?;
+    if scene.is_empty() {
+        return Err(CoreError::input("scene", "scene cloud is empty"));
+    }
+    check_finite(scene, "scene")
+}
+
+/// One iteration's normal equations over `set` at the world-to-model `a`, within the
+/// correspondence distance `dmax`; `last` holds each point's previous match and is updated.
+fn accumulate(
+    model: &ModelIndex,
+    set: &[Vector3<f64>],
+    last: &mut [u32],
+    a: &Pose,
+    dmax: f64,
+    p: &IcpParams,
+) -> Acc {
+    let c = p.kernel_scale * dmax;
+    let d2max = dmax * dmax;
+    let parts: Vec<Acc> = set
+        .par_chunks(CHUNK)
+        .zip(last.par_chunks_mut(CHUNK))
+        .map(|(chunk, prev)| accumulate_chunk(model, chunk, prev, a, d2max, p.kernel, c))
+        .collect();
+    let mut acc = Acc::default();
+    for part in &parts {
+        acc.merge(part);
+    }
+    acc
+}
+
+/// [`accumulate`] of one chunk: each point's match, bounded by its last one, and its weighted
+/// point-to-plane row.
+fn accumulate_chunk(
+    model: &ModelIndex,
+    chunk: &[Vector3<f64>],
+    prev: &mut [u32],
+    a: &Pose,
+    d2max: f64,
+    kernel: Kernel,
+    c: f64,
+) -> Acc {
+    let mut acc = Acc::default();
+    for (s, pj) in chunk.iter().zip(prev.iter_mut()) {
+        let q = a.apply(s);
+        // The last match, moved by the update, bounds the nearest distance.
+        let bound = match *pj {
+            u32::MAX => d2max,
+            j => ((q - model.points[j as usize]).norm_squared() * (1.0 + 1e-9) + 1e-12).min(d2max),
+        };
+        let Some((j, _)) = model.nearest_within(&q, bound) else {
+            *pj = u32::MAX;
+            continue;
+        };
+        *pj = j as u32;
+        let n = model.normals[j];
+        let r = n.dot(&(q - model.points[j]));
+        let w = kernel.weight(r, c);
+        acc.n += 1;
+        acc.d2 += r * r;
+        if w == 0.0 {
+            continue;
+        }
+        acc.add_row(&q.cross(&n), &n, w, r);
+    }
+    acc
+}
+
+/// The damped Gauss-Newton update (rotation, translation) from the normal equations; `None`
+/// (stop iterating) on too few matches or a failed or non-finite solve.
+fn gauss_newton_step(acc: &Acc) -> Option<(Vector3<f64>, Vector3<f64>)> {
+    if acc.n < 6 {
+        return None;
+    }
+    let mut h = Matrix6::zeros();
+    let mut k = 0;
+    for r0 in 0..6 {
+        for c0 in r0..6 {
+            h[(r0, c0)] = acc.h[k];
+            h[(c0, r0)] = acc.h[k];
+            k += 1;
+        }
+    }
+    // Tiny damping so that degenerate geometry (a plane) gives a minimum-norm step, not NaN.
+    let damp = 1e-9 * (h.trace() / 6.0).max(1e-12);
+    for i in 0..6 {
+        h[(i, i)] += damp;
+    }
+    let g = Vector6::from_row_slice(&acc.g);
+    let x = -h.cholesky()?.solve(&g);
+    if !x.iter().all(|v| v.is_finite()) {
+        return None;
+    }
+    Some((
+        Vector3::new(x[0], x[1], x[2]),
+        Vector3::new(x[3], x[4], x[5]),
+    ))
+}
+
+/// The next correspondence distance: shrunk by `shrink`, but not below 3× the RMS residual of
+/// this iteration's matches nor `min_corr_dist`.
+fn next_corr_dist(dmax: f64, acc: &Acc, p: &IcpParams) -> f64 {
+    let rms = (acc.d2 / acc.n as f64).sqrt();
+    (dmax * p.shrink)
+        .max(3.0 * rms)
+        .min(dmax)
+        .max(p.min_corr_dist)
 }
 
 #[cfg(test)]

@@ -4,7 +4,9 @@ use crate::error::{CoreError, Result};
 use crate::geom::camera::Camera;
 use crate::geom::transform::{check_finite, Pose};
 use crate::pose::associate::{associate_centres, detection_centres, Group};
-use crate::pose::fusion::{check_detections, Detection, Field, ViewMode, VoteAcc, WorldCandidate};
+use crate::pose::fusion::{
+    check_detections, Candidate, Detection, Field, ViewMode, VoteAcc, WorldCandidate,
+};
 use crate::pose::icp::{icp, icp_stats, IcpParams, IcpResult, ModelIndex};
 use crate::pose::ransac::{ransac_buckets, Hypothesis, RansacParams};
 use crate::pose::score::{confidence, ScoreWeights};
@@ -201,6 +203,42 @@ struct ObjectVotes {
 impl ObjectVotes {
     fn new(cams: &[Camera], dets: &[Detection<'_>], group: &[usize], k: usize) -> Self {
         let gl = group.len();
+        let (seg, kp_start, n) = Self::layout(dets, group, k);
+        let mut cursor: Vec<usize> = seg.iter().map(|s| s.0).collect();
+        let mut p = vec![Vector3::zeros(); n];
+        let mut soa_of = Vec::with_capacity(n);
+        let mut src_of = Vec::with_capacity(n);
+        let mut src_pts = Vec::new();
+        let mut runs: Vec<(u32, u32)> = Vec::new();
+        let mut run_id: Vec<u32> = Vec::new();
+        for (pos, &d) in group.iter().enumerate() {
+            let cam = &cams[dets[d].view];
+            let cs = &dets[d].candidates;
+            for c in cs {
+                let slot = &mut cursor[c.kp * gl + pos];
+                p[*slot] = cam.to_world(&c.p);
+                soa_of.push(*slot as u32);
+                *slot += 1;
+            }
+            Self::push_sources(cam, cs, &mut runs, &mut run_id, &mut src_pts, &mut src_of);
+        }
+        ObjectVotes {
+            p,
+            kp_start,
+            seg,
+            soa_of,
+            src_of,
+            src_pts,
+        }
+    }
+
+    /// The keypoint-major layout of the group's votes: `seg`, `kp_start` and the number of votes.
+    fn layout(
+        dets: &[Detection<'_>],
+        group: &[usize],
+        k: usize,
+    ) -> (Vec<(usize, usize)>, Vec<usize>, usize) {
+        let gl = group.len();
         let mut count = vec![0usize; k * gl];
         let mut n = 0;
         for (pos, &d) in group.iter().enumerate() {
@@ -220,55 +258,43 @@ impl ObjectVotes {
             }
         }
         kp_start.push(at);
-        let mut cursor: Vec<usize> = seg.iter().map(|s| s.0).collect();
-        let mut p = vec![Vector3::zeros(); n];
-        let mut soa_of = Vec::with_capacity(n);
-        let mut src_of = Vec::with_capacity(n);
-        let mut src_pts = Vec::new();
-        let mut runs: Vec<(u32, u32)> = Vec::new();
-        let mut run_id: Vec<u32> = Vec::new();
-        for (pos, &d) in group.iter().enumerate() {
-            let cam = &cams[dets[d].view];
-            let cs = &dets[d].candidates;
-            for c in cs {
-                let slot = &mut cursor[c.kp * gl + pos];
-                p[*slot] = cam.to_world(&c.p);
-                soa_of.push(*slot as u32);
-                *slot += 1;
+        (seg, kp_start, n)
+    }
+
+    /// Appends one detection's sources to `src_pts` and each of its candidates' source id to
+    /// `src_of`; `runs` and `run_id` are scratch reused across detections.
+    fn push_sources(
+        cam: &Camera,
+        cs: &[Candidate],
+        runs: &mut Vec<(u32, u32)>,
+        run_id: &mut Vec<u32>,
+        src_pts: &mut Vec<Vector3<f64>>,
+        src_of: &mut Vec<u32>,
+    ) {
+        // Sources: runs of equal pixels (a dense detection's rows), sorted by (pixel, first
+        // candidate), equal pixels merged; a source's point is its first candidate's.
+        runs.clear();
+        let mut run_of = Vec::with_capacity(cs.len());
+        for (i, c) in cs.iter().enumerate() {
+            if runs.last().is_none_or(|r| r.0 != c.pixel) {
+                runs.push((c.pixel, i as u32));
             }
-            // Sources: runs of equal pixels (a dense detection's rows), sorted by (pixel, first
-            // candidate), equal pixels merged; a source's point is its first candidate's.
-            runs.clear();
-            let mut run_of = Vec::with_capacity(cs.len());
-            for (i, c) in cs.iter().enumerate() {
-                if runs.last().is_none_or(|r| r.0 != c.pixel) {
-                    runs.push((c.pixel, i as u32));
-                }
-                run_of.push((runs.len() - 1) as u32);
-            }
-            let mut order: Vec<u32> = (0..runs.len() as u32).collect();
-            order.sort_unstable_by_key(|&r| runs[r as usize]);
-            run_id.clear();
-            run_id.resize(runs.len(), 0);
-            let mut last_pixel = None;
-            for &r in &order {
-                let (pixel, first) = runs[r as usize];
-                if last_pixel != Some(pixel) {
-                    src_pts.push(cam.to_world(&cs[first as usize].src));
-                    last_pixel = Some(pixel);
-                }
-                run_id[r as usize] = (src_pts.len() - 1) as u32;
-            }
-            src_of.extend(run_of.iter().map(|&r| run_id[r as usize]));
+            run_of.push((runs.len() - 1) as u32);
         }
-        ObjectVotes {
-            p,
-            kp_start,
-            seg,
-            soa_of,
-            src_of,
-            src_pts,
+        let mut order: Vec<u32> = (0..runs.len() as u32).collect();
+        order.sort_unstable_by_key(|&r| runs[r as usize]);
+        run_id.clear();
+        run_id.resize(runs.len(), 0);
+        let mut last_pixel = None;
+        for &r in &order {
+            let (pixel, first) = runs[r as usize];
+            if last_pixel != Some(pixel) {
+                src_pts.push(cam.to_world(&cs[first as usize].src));
+                last_pixel = Some(pixel);
+            }
+            run_id[r as usize] = (src_pts.len() - 1) as u32;
         }
+        src_of.extend(run_of.iter().map(|&r| run_id[r as usize]));
     }
 
     /// (U, U/n) of every vote (keypoint-major), as [`candidate_uncertainty`] computes them:

@@ -10,7 +10,7 @@
 //! confidence is `exp(−s)` in (0, 1]; higher is better, and ranking by it is ranking by −s.
 
 use crate::error::{CoreError, Result};
-use crate::metrics::precision_recall;
+use crate::metrics::{precision_recall, PrCurve};
 
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ScoreWeights {
@@ -91,6 +91,31 @@ pub const WEIGHT_GRID: [f64; 10] = [0.0, 0.1, 0.2, 0.5, 1.0, 2.0, 5.0, 10.0, 20.
 /// highest average precision are returned with the threshold of their best-precision prefix and
 /// `achieved = false`.
 pub fn fit_weights(samples: &[Sample], target_precision: f64) -> Result<FitResult> {
+    check_samples(samples, target_precision)?;
+    let n_correct = samples.iter().filter(|s| s.correct).count();
+    let tp: Vec<bool> = samples.iter().map(|s| s.correct).collect();
+    // (achieved, accepted correct, AP, -index) ordering; the result for the best.
+    let mut best: Option<(FitKey, FitResult)> = None;
+    for w in weight_grid() {
+        let (key, fit) = fit_of_weights(samples, &tp, n_correct, target_precision, w)?;
+        let better = match &best {
+            None => true,
+            Some((bk, _)) => {
+                (key.0, key.1) > (bk.0, bk.1) || ((key.0, key.1) == (bk.0, bk.1) && key.2 > bk.2)
+            }
+        };
+        if better {
+            best = Some((key, fit));
+        }
+    }
+    best.map(|(_, r)| r)
+        .ok_or_else(|| CoreError::input("samples", "no weights could be evaluated"))
+}
+
+/// How [`fit_weights`] ranks a fit: (achieved, accepted correct poses when achieved, AP).
+type FitKey = (bool, usize, f64);
+
+fn check_samples(samples: &[Sample], target_precision: f64) -> Result<()> {
     if samples.is_empty() {
         return Err(CoreError::input("samples", "no validation samples"));
     }
@@ -103,7 +128,11 @@ pub fn fit_weights(samples: &[Sample], target_precision: f64) -> Result<FitResul
     {
         return Err(CoreError::input("samples", "NaN term"));
     }
-    let n_correct = samples.iter().filter(|s| s.correct).count();
+    Ok(())
+}
+
+/// The weights [`fit_weights`] tries, in the order it tries them (all-zero left out).
+fn weight_grid() -> Vec<ScoreWeights> {
     let mut grid = Vec::new();
     for &w_kp in &[1.0, 0.0] {
         for &w_rmse in &WEIGHT_GRID {
@@ -119,64 +148,64 @@ pub fn fit_weights(samples: &[Sample], target_precision: f64) -> Result<FitResul
             }
         }
     }
-    let tp: Vec<bool> = samples.iter().map(|s| s.correct).collect();
-    // (achieved, accepted correct, AP, -index) ordering; the result for the best.
-    let mut best: Option<((bool, usize, f64), FitResult)> = None;
-    for w in grid {
-        let conf: Vec<f64> = samples
-            .iter()
-            .map(|s| confidence(s.u_kp, s.rmse, s.inlier_fraction, &w))
-            .collect();
-        let curve = precision_recall(&conf, &tp, n_correct)?;
-        // Largest accepted set (lowest threshold) meeting the target.
-        let mut pick: Option<usize> = None;
-        for i in 0..curve.thresholds.len() {
-            if curve.precision[i] >= target_precision && curve.recall[i] > 0.0 {
-                pick = Some(i);
-            }
-        }
-        let achieved = pick.is_some();
-        let i = pick.unwrap_or_else(|| {
-            (0..curve.precision.len())
-                .max_by(|&a, &b| {
-                    curve.precision[a]
-                        .total_cmp(&curve.precision[b])
-                        .then(b.cmp(&a))
-                })
-                .unwrap_or(0)
-        });
-        let (th, prec, rec) = match curve.thresholds.get(i) {
-            Some(&t) => (t, curve.precision[i], curve.recall[i]),
-            None => (1.0, 0.0, 0.0),
-        };
-        let accepted_correct = (rec * n_correct as f64).round() as usize;
-        let key = (
-            achieved,
-            if achieved { accepted_correct } else { 0 },
-            curve.average_precision,
-        );
-        let better = match &best {
-            None => true,
-            Some((bk, _)) => {
-                (key.0, key.1) > (bk.0, bk.1) || ((key.0, key.1) == (bk.0, bk.1) && key.2 > bk.2)
-            }
-        };
-        if better {
-            best = Some((
-                key,
-                FitResult {
-                    weights: w,
-                    threshold: th,
-                    precision: prec,
-                    recall: rec,
-                    average_precision: curve.average_precision,
-                    achieved,
-                },
-            ));
+    grid
+}
+
+/// The best threshold of the weights `w` on the samples, and its rank key.
+fn fit_of_weights(
+    samples: &[Sample],
+    tp: &[bool],
+    n_correct: usize,
+    target_precision: f64,
+    w: ScoreWeights,
+) -> Result<(FitKey, FitResult)> {
+    let conf: Vec<f64> = samples
+        .iter()
+        .map(|s| confidence(s.u_kp, s.rmse, s.inlier_fraction, &w))
+        .collect();
+    let curve = precision_recall(&conf, tp, n_correct)?;
+    let (achieved, i) = operating_point(&curve, target_precision);
+    let (th, prec, rec) = match curve.thresholds.get(i) {
+        Some(&t) => (t, curve.precision[i], curve.recall[i]),
+        None => (1.0, 0.0, 0.0),
+    };
+    let accepted_correct = (rec * n_correct as f64).round() as usize;
+    let key = (
+        achieved,
+        if achieved { accepted_correct } else { 0 },
+        curve.average_precision,
+    );
+    let fit = FitResult {
+        weights: w,
+        threshold: th,
+        precision: prec,
+        recall: rec,
+        average_precision: curve.average_precision,
+        achieved,
+    };
+    Ok((key, fit))
+}
+
+/// Index on the curve of the largest accepted set (lowest threshold) meeting the target, and
+/// true; else of the best precision (earliest on ties), and false.
+fn operating_point(curve: &PrCurve, target_precision: f64) -> (bool, usize) {
+    let mut pick: Option<usize> = None;
+    for i in 0..curve.thresholds.len() {
+        if curve.precision[i] >= target_precision && curve.recall[i] > 0.0 {
+            pick = Some(i);
         }
     }
-    best.map(|(_, r)| r)
-        .ok_or_else(|| CoreError::input("samples", "no weights could be evaluated"))
+    let achieved = pick.is_some();
+    let i = pick.unwrap_or_else(|| {
+        (0..curve.precision.len())
+            .max_by(|&a, &b| {
+                curve.precision[a]
+                    .total_cmp(&curve.precision[b])
+                    .then(b.cmp(&a))
+            })
+            .unwrap_or(0)
+    });
+    (achieved, i)
 }
 
 #[cfg(test)]

@@ -126,34 +126,8 @@ pub(super) fn evaluate_scene<'py>(
     error_type: &str,
     correct_fraction: f64,
 ) -> PyResult<Bound<'py, PyDict>> {
-    let poses = |r: &Bound<'py, PyAny>, t: &Bound<'py, PyAny>, name: &str| -> PyResult<Vec<Pose>> {
-        let (rd, rs) = f64_array(r, &format!("R_{name}"))?;
-        let (td, ts) = f64_array(t, &format!("t_{name}"))?;
-        let n = rd.len() / 9;
-        if rd.len() % 9 != 0
-            || td.len() != 3 * n
-            || (rs.len() != 3 && n > 0)
-            || (ts.len() != 2 && n > 0)
-        {
-            return Err(err(format!(
-                "R_{name} (N, 3, 3) and t_{name} (N, 3) expected, got {rs:?} and {ts:?}"
-            )));
-        }
-        finite(&rd, name)?;
-        finite(&td, name)?;
-        (0..n)
-            .map(|i| {
-                let p = Pose::new(
-                    Matrix3::from_row_slice(&rd[9 * i..9 * i + 9]),
-                    Vector3::from_row_slice(&td[3 * i..3 * i + 3]),
-                );
-                check_pose(&p, &format!("{name}[{i}]")).map_err(to_py)?;
-                Ok(p)
-            })
-            .collect()
-    };
-    let est = poses(R_est, t_est, "est")?;
-    let gt = poses(R_gt, t_gt, "gt")?;
+    let est = poses_of(R_est, t_est, "est")?;
+    let gt = poses_of(R_gt, t_gt, "gt")?;
     let s = vec1(scores, "scores")?;
     if s.len() != est.len() {
         return Err(err("scores: one score per estimate required"));
@@ -177,25 +151,63 @@ pub(super) fn evaluate_scene<'py>(
         .map_err(to_py)?;
     let th = vec![correct_fraction * diameter; gt.len()];
     let m = metrics::match_poses(&s, &errors, &th).map_err(to_py)?;
+    scene_result(py, &errors, &m, gt.len())
+}
+
+/// `R_{name}` (N, 3, 3) and `t_{name}` (N, 3) as N checked poses.
+fn poses_of(r: &Bound<'_, PyAny>, t: &Bound<'_, PyAny>, name: &str) -> PyResult<Vec<Pose>> {
+    let (rd, rs) = f64_array(r, &format!("R_{name}"))?;
+    let (td, ts) = f64_array(t, &format!("t_{name}"))?;
+    let n = rd.len() / 9;
+    if rd.len() % 9 != 0
+        || td.len() != 3 * n
+        || (rs.len() != 3 && n > 0)
+        || (ts.len() != 2 && n > 0)
+    {
+        return Err(err(format!(
+            "R_{name} (N, 3, 3) and t_{name} (N, 3) expected, got {rs:?} and {ts:?}"
+        )));
+    }
+    finite(&rd, name)?;
+    finite(&td, name)?;
+    (0..n)
+        .map(|i| {
+            let p = Pose::new(
+                Matrix3::from_row_slice(&rd[9 * i..9 * i + 9]),
+                Vector3::from_row_slice(&td[3 * i..3 * i + 3]),
+            );
+            check_pose(&p, &format!("{name}[{i}]")).map_err(to_py)?;
+            Ok(p)
+        })
+        .collect()
+}
+
+/// [`evaluate_scene`]'s dict from the (E, G) errors and each estimate's match among `n_gt`.
+fn scene_result<'py>(
+    py: Python<'py>,
+    errors: &[Vec<f64>],
+    m: &[Option<usize>],
+    n_gt: usize,
+) -> PyResult<Bound<'py, PyDict>> {
     let n_correct = m.iter().filter(|g| g.is_some()).count();
     let flat: Vec<f64> = errors.iter().flatten().copied().collect();
     let d = PyDict::new(py);
     d.set_item(
         "errors",
-        PyArray1::from_vec(py, flat).reshape([est.len(), gt.len()])?,
+        PyArray1::from_vec(py, flat).reshape([errors.len(), n_gt])?,
     )?;
     let mi: Vec<i64> = m.iter().map(|g| g.map_or(-1, |g| g as i64)).collect();
     d.set_item("matches", PyArray1::from_vec(py, mi))?;
     let tp: Vec<bool> = m.iter().map(|g| g.is_some()).collect();
     d.set_item("tp", PyArray1::from_vec(py, tp))?;
-    d.set_item("n_gt", gt.len())?;
+    d.set_item("n_gt", n_gt)?;
     d.set_item("n_correct", n_correct)?;
     d.set_item(
         "correct_detection_rate",
-        if gt.is_empty() {
+        if n_gt == 0 {
             0.0
         } else {
-            n_correct as f64 / gt.len() as f64
+            n_correct as f64 / n_gt as f64
         },
     )?;
     Ok(d)

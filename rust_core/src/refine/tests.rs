@@ -1,6 +1,9 @@
 //! The refinement's tests: synthetic parts rendered into exact (or doctored) depth and grey
 //! images, refined from offset starts.
 
+// Test code: a scene or scenario reads best whole, so the length limit does not apply here.
+#![allow(clippy::too_many_lines)]
+
 use super::mesh::placed;
 use super::search::{best_finalist, shifted, support, turned};
 use super::*;
