@@ -3,9 +3,12 @@
 from __future__ import annotations
 
 import json
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 from binsight.io import bop as bop_io
 from binsight.io.errors import BinsightError
@@ -58,7 +61,8 @@ def _gt_info_agrees(sc: Path, gt: dict[int, list[dict[str, Any]]]) -> None:
             raise BinsightError(f"{len(entries)} entries but scene_gt.json has {n}", file=path, field=str(im_id))
 
 
-def _scene_images(sc: Path, cams: dict[int, dict[str, Any]], gt: dict[int, list[dict[str, Any]]]):
+def _scene_images(sc: Path, cams: dict[int, dict[str, Any]],
+                  gt: dict[int, list[dict[str, Any]]]) -> Iterator[tuple[Path, np.ndarray]]:
     """(path, image) of every depth map, ideal depth map and mask of the scene."""
     for im_id, cam in cams.items():
         yield bop_io.depth_path(sc, im_id), bop_io.read_depth_png(bop_io.depth_path(sc, im_id), cam["depth_scale"])

@@ -134,6 +134,7 @@ class Context:
     twins: np.ndarray | None  # the part's near-symmetry turns, ICP's extra starts
     surface: Surface
     methods: list[str]
+    axes: np.ndarray  # the part's principal axes, for how each part lies
 
     @property
     def judge(self) -> Judge:
@@ -223,7 +224,7 @@ def _context(vc: ValidateConfig, data: Path, run: str | Path | None, oracle_only
     methods = [m for m in METHODS if (m == "ours" and not oracle_only) or m == "oracle"
                or (baselines and not oracle_only and m in ("single_view", "pose_fusion"))]
     return Context(vc, obj, predictor, fusion_params(vc.fusion), twins if len(twins) else None,
-                   Surface.of(obj.mesh, vc.recrop.surface_points), methods)
+                   Surface.of(obj.mesh, vc.recrop.surface_points), methods, principal_axes(obj.points))
 
 
 def _scene_dirs(data: Path, split: str, vc: ValidateConfig) -> list[Path]:
@@ -296,7 +297,7 @@ def score_estimates(ctx: Context, scene: TestScene, got: SceneEstimates, totals:
     R_gt, t_gt = scene.R_m2w[gt_sel], scene.t_m2w[gt_sel]
     evaluated = scene.evaluated(obj_id, vc.min_visib_fract)
     totals.n_objects += int(evaluated.sum())
-    gt_places, rest = np.nonzero(gt_sel)[0], rests(R_gt, principal_axes(ctx.obj.points))
+    gt_places, rest = np.nonzero(gt_sel)[0], rests(R_gt, ctx.axes)
     for n, e in got.ours_by_views.items():
         seen = (scene.visib[:n] >= vc.min_visib_fract).sum(axis=0)
         ev_n = ((scene.obj_ids == obj_id) & (seen * 2 > n))[gt_sel]
