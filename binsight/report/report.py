@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import html
+import io
 from pathlib import Path
 
 import cv2
@@ -24,8 +25,10 @@ LABELS = {"single_view": "single-view", "pose_fusion": "pose fusion", "ours": "o
 
 def _save(fig, path: Path) -> str:
     fig.tight_layout()
-    fig.savefig(path, dpi=90)
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=90)
     plt.close(fig)
+    atomic.write_bytes(path, buf.getvalue())
     return path.name
 
 
