@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import json
 import sys
 from collections import defaultdict
 from pathlib import Path
@@ -99,14 +100,15 @@ def main(argv: list[str] | None = None) -> int:
             print(f"error: {a.report / 'objects.csv'}: missing (--report takes a binsight validate report)",
                   file=sys.stderr)
             return 2
-        results = bop_io.read_results_csv(a.report / "results_ours.csv")
+        summary = json.loads((a.report / "summary.json").read_text())
+        results = bop_io.read_results_csv(a.report / summary["results_file"])
         for r in csv.DictReader((a.report / "objects.csv").read_text().splitlines()):
             if r["method"] == "ours":
                 outcome[(int(r["scene_id"]), int(r["gt_index"]))] = r["outcome"]
     axes = principal_axes(obj.points)
     per_obj: dict[tuple[int, int], dict] = {}
     gt_pose: dict[tuple[int, int], tuple[np.ndarray, np.ndarray]] = {}
-    first_view = {}  # scene id -> its first view: results_ours.csv's poses are in its camera frame
+    first_view = {}  # scene id -> its first view: the results file's poses are in its camera frame
     for sd in scene_dirs(a.data, a.split or vc.split, vc.max_scenes):
         sc = load_scene(sd, vc.views)
         ev = sc.evaluated(obj.obj_id, vc.min_visib_fract)

@@ -33,14 +33,16 @@ def test_demo_pipeline_runs_writes_bop_results_and_the_oracle_is_right(tmp_path)
     ft = json.loads((out / "run_ft1" / "config.json").read_text())
     assert ft["train"]["keypoints"]["epochs"] == 1 and ft["train"]["detector"]["epochs"] == 1
     assert f"validating {out / 'run_ft1'}" in r.stdout
-    csv = out / "report" / "results_ours.csv"
+    assert (out / "data" / "test_targets_bop19.json").is_file() and (out / "data" / "test_targets_bop24.json").is_file()
+    summary = json.loads((out / "report" / "summary.json").read_text())
+    assert summary["results_file"] == "binsight_data-test.csv"  # bop_toolkit's METHOD_DATASET-SPLIT.csv
+    csv = out / "report" / summary["results_file"]
     for a in bop_io.read_results_csv(csv):  # the tiny network may find nothing: the file must still parse
         assert np.abs(a["R"].T @ a["R"] - np.eye(3)).max() < 1e-6
     report = out / "report" / "index.html"
     html = report.read_text()
     for png in ("precision_recall.png", "uncertainty_histogram.png", "time_per_stage.png", "views_curve.png"):
         assert png in html and (out / "report" / png).stat().st_size > 1000
-    summary = json.loads((out / "report" / "summary.json").read_text())
     assert set(summary["methods"]) == {"single_view", "pose_fusion", "ours", "oracle"}
     assert summary["evaluated_objects"] > 0
     assert summary["methods"]["oracle"]["correct_detection_rate"] >= 0.95

@@ -76,6 +76,20 @@ def cmd_validate(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_bop_params(args: argparse.Namespace) -> int:
+    import re
+
+    from binsight.config.schema import load_config
+    from binsight.io.bop_params import dataset_params_entry
+
+    load_config(args.config, args.sets)
+    name = args.name or re.sub(r"[^A-Za-z0-9]", "", Path(args.dataset).resolve().name) or "binsight"
+    if not re.fullmatch(r"[A-Za-z0-9]+", name):
+        raise BinsightError(f"dataset name '{name}': use letters and digits only", field="--name")
+    print(dataset_params_entry(args.dataset, name), end="")
+    return 0
+
+
 def cmd_config(args: argparse.Namespace) -> int:
     from binsight.config.schema import config_to_dict, load_config
 
@@ -165,6 +179,17 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--out", default="out/demo", metavar="DIR", help="DIR/data, DIR/run, DIR/report")
     _common(d)
     d.set_defaults(func=cmd_demo, config_default="configs/demo.yaml")
+
+    b = sub.add_parser(
+        "bop-params",
+        help="print the entry bop_toolkit's dataset_params.py needs for a dataset",
+        description="Object ids, symmetric ids, scene ids per split, image size and the test split's "
+        "camera-object distances, as lines to paste into bop_toolkit_lib/dataset_params.py.",
+    )
+    b.add_argument("dataset", metavar="DIR")
+    b.add_argument("--name", help="the dataset's name in bop_toolkit (letters, digits; default: the folder's)")
+    _common(b)
+    b.set_defaults(func=cmd_bop_params)
 
     f = sub.add_parser(
         "config",

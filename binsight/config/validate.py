@@ -252,6 +252,14 @@ class ValidateConfig(Section):
         description="ideal = every method reads the exact depth (depth_gt/), to tell its error from the sensor's.",
     )
     max_scenes: int = Field(0, ge=0, description="Scenes validated; 0 = all.")
+    bop_method: str = Field(
+        "binsight", pattern=r"^[A-Za-z0-9-]+$",
+        description="Method name of the BOP results file METHOD_DATASET-SPLIT.csv (letters, digits, '-').",
+    )
+    bop_dataset: str | None = Field(
+        None, pattern=r"^[A-Za-z0-9]+$",
+        description="Dataset name of the results file (letters, digits); None = the dataset folder's name.",
+    )
     min_visib_fract: float = Field(
         0.6, ge=0, le=1, description="Evaluated objects are this visible in most chosen views (the paper's top layer)."
     )

@@ -8,6 +8,7 @@ and the field; writers are atomic. rust_core reads and writes the same files wit
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
 from typing import Any
 
@@ -277,6 +278,17 @@ def read_models_info(path: str | Path) -> dict[int, dict[str, Any]]:
 
 
 # --- results CSV -----------------------------------------------------------------------------------
+def results_filename(method: str, dataset: str, split: str) -> str:
+    """bop_toolkit's METHOD_DATASET-SPLIT[-TYPE].csv: '_' and '-' separate the parts, so the method may hold
+    '-', the dataset neither; a split folder train_pbr is split train of type pbr."""
+    if not re.fullmatch(r"[A-Za-z0-9-]+", method):
+        raise BinsightError(f"method name '{method}': use letters, digits and '-' only", field="validate.bop_method")
+    if not re.fullmatch(r"[A-Za-z0-9]+", dataset):
+        raise BinsightError(f"dataset name '{dataset}': use letters and digits only (set validate.bop_dataset)",
+                            field="validate.bop_dataset")
+    return f"{method}_{dataset}-{split.replace('_', '-')}.csv"
+
+
 def write_results_csv(path: str | Path, rows: list[dict[str, Any]]) -> None:
     lines = [RESULTS_HEADER]
     for r in rows:

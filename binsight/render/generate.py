@@ -29,6 +29,7 @@ from binsight.config.schema import Config, config_to_dict
 from binsight.io import atomic
 from binsight.io import bop as bop_io
 from binsight.io.errors import BinsightError
+from binsight.io.targets import write_test_targets
 from binsight.render.outputs import Intrinsics, Model, StageTimes, max_interpenetration_mm, write_scene
 from binsight.scene.plan import load_view_file, plan_scene
 
@@ -278,6 +279,8 @@ def generate(
         "failed": [r.scene_id for r in reports if r.status == "failed"],
     }
     atomic.write_json(info_path, info)
+    if split == "test":
+        write_test_targets(out, split)  # bop_toolkit's evaluation reads them at the dataset root
     if preview:
         from binsight.render.preview import contact_sheet
 

@@ -4,13 +4,14 @@ detector -> crops -> keypoint network (onnxruntime) -> rust_core association and
 filtered ICP -> confidence; then ours' second pass (binsight/pose/recrop.py): crops around each estimate in
 the views its group missed, fused again. Single-view, pose-level fusion and the oracle run on the same
 scenes and detections (the oracle on its own ground-truth detections).
-Writes REPORT/results_ours.csv (BOP), REPORT/summary.json, REPORT/objects.csv (each method's outcome and
-errors per evaluated object) and REPORT/index.html with its figures.
+Writes REPORT/METHOD_DATASET-SPLIT.csv (ours' poses, BOP results), REPORT/summary.json, REPORT/objects.csv
+(each method's outcome and errors per evaluated object) and REPORT/index.html with its figures.
 """
 
 from __future__ import annotations
 
 import json
+import re
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -192,9 +193,10 @@ def validate(cfg: Config, data: str | Path, run: str | Path | None, out: str | P
             totals.stage[k] = totals.stage.get(k, 0.0) + sec
         totals.rows += result_rows(scene, got, ctx.obj.obj_id)
         totals.scenes.append(SceneOutcome(scene.scene_id, got.estimates, outcomes, got.seconds))
-    if not oracle_only:
-        bop_io.write_results_csv(out / "results_ours.csv", totals.rows)
     summary = _summary(ctx, totals, split, len(dirs), n_views)
+    if not oracle_only:
+        summary["results_file"] = bop_io.results_filename(vc.bop_method, _dataset_name(data, vc), split)
+        bop_io.write_results_csv(out / summary["results_file"], totals.rows)
     atomic.write_json(out / "summary.json", summary)
     atomic.write_text(out / "objects.csv", objects_csv(totals.tallies))
     from binsight.report.report import write_report
@@ -203,6 +205,11 @@ def validate(cfg: Config, data: str | Path, run: str | Path | None, out: str | P
     log(format_table(summary))
     log(f"report: {out / 'index.html'}")
     return summary
+
+
+def _dataset_name(data: Path, vc: ValidateConfig) -> str:
+    """validate.bop_dataset, else the dataset folder's name in letters and digits."""
+    return vc.bop_dataset or re.sub(r"[^A-Za-z0-9]", "", data.resolve().name) or "binsight"
 
 
 def _context(vc: ValidateConfig, data: Path, run: str | Path | None, oracle_only: bool, baselines: bool,
@@ -314,8 +321,9 @@ def score_estimates(ctx: Context, scene: TestScene, got: SceneEstimates, totals:
 
 
 def result_rows(scene: TestScene, got: SceneEstimates, obj_id: int) -> list[dict]:
-    """Ours' estimates as BOP results rows, one per estimate and image, in each image's camera frame."""
-    took = got.seconds.get("inference", 0.0) + got.seconds.get("ours", 0.0)
+    """Ours' estimates as BOP results rows, one per estimate and image, in each image's camera frame.
+    `time` is per image, as BOP's: the scene's network and ours seconds over its views."""
+    took = (got.seconds.get("inference", 0.0) + got.seconds.get("ours", 0.0)) / max(len(scene.views), 1)
     rows = []
     for e in got.estimates.get("ours", []):
         for view in scene.views:
