@@ -77,15 +77,12 @@ def cmd_validate(args: argparse.Namespace) -> int:
 
 
 def cmd_bop_params(args: argparse.Namespace) -> int:
-    import re
-
     from binsight.config.schema import load_config
+    from binsight.io.bop import dataset_name
     from binsight.io.bop_params import dataset_params_entry
 
     load_config(args.config, args.sets)
-    name = args.name or re.sub(r"[^A-Za-z0-9]", "", Path(args.dataset).resolve().name) or "binsight"
-    if not re.fullmatch(r"[A-Za-z0-9]+", name):
-        raise BinsightError(f"dataset name '{name}': use letters and digits only", field="--name")
+    name = dataset_name(args.dataset, args.name, field="--name")
     print(dataset_params_entry(args.dataset, name), end="")
     return 0
 

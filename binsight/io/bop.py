@@ -278,14 +278,22 @@ def read_models_info(path: str | Path) -> dict[int, dict[str, Any]]:
 
 
 # --- results CSV -----------------------------------------------------------------------------------
+def dataset_name(root: str | Path, given: str | None = None, field: str = "validate.bop_dataset") -> str:
+    """A dataset's name for bop_toolkit: `given`, else the folder's name in letters and digits; refused
+    when the toolkit would misparse it ('_' and '-' separate the parts of a results file's name)."""
+    name = given or re.sub(r"[^A-Za-z0-9]", "", Path(root).resolve().name) or "binsight"
+    if not re.fullmatch(r"[A-Za-z0-9]+", name):
+        raise BinsightError(f"dataset name '{name}': use letters and digits only", field=field)
+    return name
+
+
 def results_filename(method: str, dataset: str, split: str) -> str:
     """bop_toolkit's METHOD_DATASET-SPLIT[-TYPE].csv: '_' and '-' separate the parts, so the method may hold
     '-', the dataset neither; a split folder train_pbr is split train of type pbr."""
     if not re.fullmatch(r"[A-Za-z0-9-]+", method):
         raise BinsightError(f"method name '{method}': use letters, digits and '-' only", field="validate.bop_method")
     if not re.fullmatch(r"[A-Za-z0-9]+", dataset):
-        raise BinsightError(f"dataset name '{dataset}': use letters and digits only (set validate.bop_dataset)",
-                            field="validate.bop_dataset")
+        raise BinsightError(f"dataset name '{dataset}': use letters and digits only", field="validate.bop_dataset")
     return f"{method}_{dataset}-{split.replace('_', '-')}.csv"
 
 

@@ -11,7 +11,6 @@ Writes REPORT/METHOD_DATASET-SPLIT.csv (ours' poses, BOP results), REPORT/summar
 from __future__ import annotations
 
 import json
-import re
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -195,7 +194,8 @@ def validate(cfg: Config, data: str | Path, run: str | Path | None, out: str | P
         totals.scenes.append(SceneOutcome(scene.scene_id, got.estimates, outcomes, got.seconds))
     summary = _summary(ctx, totals, split, len(dirs), n_views)
     if not oracle_only:
-        summary["results_file"] = bop_io.results_filename(vc.bop_method, _dataset_name(data, vc), split)
+        name = bop_io.dataset_name(data, vc.bop_dataset)
+        summary["results_file"] = bop_io.results_filename(vc.bop_method, name, split)
         bop_io.write_results_csv(out / summary["results_file"], totals.rows)
     atomic.write_json(out / "summary.json", summary)
     atomic.write_text(out / "objects.csv", objects_csv(totals.tallies))
@@ -205,11 +205,6 @@ def validate(cfg: Config, data: str | Path, run: str | Path | None, out: str | P
     log(format_table(summary))
     log(f"report: {out / 'index.html'}")
     return summary
-
-
-def _dataset_name(data: Path, vc: ValidateConfig) -> str:
-    """validate.bop_dataset, else the dataset folder's name in letters and digits."""
-    return vc.bop_dataset or re.sub(r"[^A-Za-z0-9]", "", data.resolve().name) or "binsight"
 
 
 def _context(vc: ValidateConfig, data: Path, run: str | Path | None, oracle_only: bool, baselines: bool,
