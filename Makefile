@@ -35,6 +35,9 @@ $(VENV)/bin/python:
 $(STAMPS)/deps: requirements.lock $(STAMPS)/debian | $(VENV)/bin/python
 	$(PY) -m pip install --quiet --no-cache-dir --upgrade pip==25.3
 	$(PY) -m pip install --quiet --no-cache-dir --no-deps -r requirements.lock
+	@# Both wheels are the `cv2` package: a venv from before contrib must lose the plain one, then
+	@# contrib goes in again over whatever files the plain one's removal took with it.
+	@if $(PY) -m pip show -q opencv-python-headless 2>/dev/null; then 	  $(PY) -m pip uninstall --quiet -y opencv-python-headless && 	  $(PY) -m pip install --quiet --no-cache-dir --no-deps --force-reinstall 	    $$(grep '^opencv-contrib-python-headless==' requirements.lock); fi
 	@mkdir -p $(STAMPS) && touch $@
 
 # The Rust extension in release mode, and the Python packages in editable mode.

@@ -209,6 +209,7 @@ class ConfidenceFit(TypedDict):
 class PoseErrors(TypedDict):
     add: float
     adi: float
+    add_sym: float
     mssd: float
     re: float  # deg
     te: float

@@ -114,7 +114,7 @@ def main() -> int:
                         g = chosen[i // args.draws]
                         e = rust_core.pose_errors(end["R"], end["t"], sc.R_m2w[g], sc.t_m2w[g], obj.points,
                                                   obj.symmetries)
-                        err = e["adi"] if obj.error_type == "adi" else e["add"]
+                        err = e[obj.error_type]
                         bucket = next(b for lo, hi, b in BUCKETS if lo <= seen[g] < hi)
                         moved.setdefault((mm, deg, bucket), []).append(
                             (e["te_sym"], e["re_sym"], err < vc.correct_fraction * obj.diameter))

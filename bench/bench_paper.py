@@ -57,7 +57,8 @@ def main() -> int:
         summary = run_demo(cfg, out)
         rows.append((part, summary, data_sizes(out, cfg.train)))
     ms = [m for m in METHODS if m in rows[0][1]["methods"]]
-    print("\ncorrect-detection rate at 0.1 d (ADD, ADD-S for symmetric parts); (mean mm, deg) of the correct ones")
+    print("\ncorrect-detection rate at 0.1 d (ADD; ADD over the symmetries, or ADD-S for continuous ones); "
+          "(mean mm, deg) of the correct ones")
     print(f"{'part':<10}{'objects':>8}" + "".join(f"{LABELS[m]:>22}" for m in ms))
     for part, s, _ in rows:
         r = s["methods"]

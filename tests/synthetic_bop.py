@@ -22,6 +22,7 @@ import rust_core
 from binsight.cad.intake import intake, write_models
 from binsight.config.schema import CadConfig
 from binsight.io import bop as bop_io
+from binsight.io.boxes import mask_bbox
 
 DEPTH_SCALE = 0.1  # mm per depth PNG unit
 
@@ -58,13 +59,6 @@ def _shade(depth: np.ndarray, index: np.ndarray, K: np.ndarray, tints: np.ndarra
     img = col * (0.25 + 0.75 * lam[..., None]) + rng.normal(0, 0.01, size=col.shape)
     img[index < 0] = 0.05
     return (np.clip(img, 0, 1) * 255).astype(np.uint8)
-
-
-def _bbox(mask: np.ndarray) -> list[int]:
-    rows, cols = np.nonzero(mask)
-    if rows.size == 0:
-        return [-1, -1, 0, 0]
-    return [int(cols.min()), int(rows.min()), int(cols.max() - cols.min() + 1), int(rows.max() - rows.min() + 1)]
 
 
 def _sensor_depth(depth: np.ndarray, rng: np.random.Generator) -> np.ndarray:
@@ -151,8 +145,8 @@ def make_dataset(
                 n_all = int(amodal[g].sum())
                 info.append(
                     {
-                        "bbox_obj": _bbox(amodal[g]),
-                        "bbox_visib": _bbox(visib),
+                        "bbox_obj": mask_bbox(amodal[g]),
+                        "bbox_visib": mask_bbox(visib),
                         "px_count_all": n_all,
                         "px_count_valid": int((amodal[g] & (sensor > 0)).sum()),
                         "px_count_visib": int(visib.sum()),

@@ -82,6 +82,20 @@ def test_images_round_trip_exactly(tmp_path, rng):
     assert np.array_equal(bop_io.read_exr(tmp_path / "e.exr"), exact)
 
 
+def test_rgb_is_found_as_png_or_jpeg_and_jpeg_keeps_the_image_close(tmp_path, rng):
+    sc = tmp_path / "000000"
+    assert bop_io.rgb_path(sc, 3).name == "000003.png"  # nothing there yet: the PNG's name
+    yy, xx = np.mgrid[0:32, 0:48]  # smooth, as renders are (iid pixel noise is JPEG's worst case)
+    rgb = np.stack([80 + 3 * xx, 60 + 4 * yy, 150 + 0 * xx], axis=-1).astype(np.uint8)
+    bop_io.write_rgb(bop_io.rgb_path(sc, 3, ".jpg"), rgb, jpeg_quality=95)
+    assert bop_io.rgb_path(sc, 3).name == "000003.jpg"
+    back = bop_io.read_rgb(bop_io.rgb_path(sc, 3))
+    assert back.shape == rgb.shape and np.abs(back.astype(int) - rgb).mean() < 2
+    bop_io.write_rgb(bop_io.rgb_path(sc, 3, ".png"), rgb)
+    assert bop_io.rgb_path(sc, 3).name == "000003.png"  # PNG first where both are
+    assert np.array_equal(bop_io.read_rgb(bop_io.rgb_path(sc, 3)), rgb)
+
+
 @pytest.mark.parametrize(
     ("content", "match"),
     [

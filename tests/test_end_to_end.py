@@ -43,7 +43,7 @@ def test_demo_pipeline_runs_writes_bop_results_and_the_oracle_is_right(tmp_path)
     html = report.read_text()
     for png in ("precision_recall.png", "uncertainty_histogram.png", "time_per_stage.png", "views_curve.png"):
         assert png in html and (out / "report" / png).stat().st_size > 1000
-    assert set(summary["methods"]) == {"single_view", "pose_fusion", "ours", "oracle"}
+    assert set(summary["methods"]) == {"single_view", "pose_fusion", "ppf", "ours", "oracle"}
     assert summary["evaluated_objects"] > 0
     assert summary["methods"]["oracle"]["correct_detection_rate"] >= 0.95
     # objects.csv: one row per evaluated object and method, its outcomes those the summary counts

@@ -70,3 +70,32 @@ def test_figures_split_by_how_each_evaluated_part_lies():
     assert split["flat"]["n_gt"] == 2 and split["flat"]["correct_detection_rate"] == 1.0
     assert np.allclose(split["flat"]["mean_error"], [2.0, 0.0], atol=1e-9)
     assert split["on edge"] == {"n_gt": 1, "correct_detection_rate": 0.0, "mean_error": None, "median_error": None}
+
+
+def test_a_gear_upside_down_is_wrong_and_turned_by_whole_teeth_right():
+    import rust_core
+    from binsight.cad.figures import diameter, surface_samples
+    from binsight.cad.parts import build_part
+    from binsight.cad.symmetry import about_point, rotation
+    from binsight.validate.run import auto_error_type
+
+    gear = build_part("gear")
+    gear.apply_translation(-(gear.bounds[0] + gear.bounds[1]) / 2)
+    pts, d = surface_samples(gear, 5000, 0), diameter(gear.vertices)
+    tooth = 2 * np.pi / 12
+    group = [about_point(rotation([0, 0, 1], k * tooth), np.zeros(3)) for k in range(1, 12)]
+    info = {"symmetries_discrete": group, "symmetries_continuous": []}
+    assert auto_error_type(info) == "add_sym"
+    assert auto_error_type({"symmetries_discrete": group, "symmetries_continuous": [{}]}) == "adi"
+    assert auto_error_type({"symmetries_discrete": [], "symmetries_continuous": []}) == "add"
+    syms = rust_core.symmetry_transforms({"symmetries_discrete": [g.reshape(-1).tolist() for g in group]})
+    t_gt = np.array([[0.0, 0.0, 600.0]])
+
+    def matched(R, kind):
+        ev = rust_core.evaluate_scene(R[None], t_gt, [1.0], np.eye(3)[None], t_gt, pts, d, syms, kind, 0.1)
+        return bool(ev["matches"][0] == 0)
+
+    # Upside down, the hub is on the other face: a different pose that ADD-S finds near itself.
+    upside_down, five = rotation([1, 0, 0], np.pi), rotation([0, 0, 1], 5 * tooth)
+    assert not matched(upside_down, "add_sym") and matched(five, "add_sym")
+    assert matched(upside_down, "adi")

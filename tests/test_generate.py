@@ -152,8 +152,9 @@ def test_same_seed_gives_the_same_dataset(dataset, tmp_path):
     assert a.keys() == b.keys() and len(a) > 10
     assert all(a[k] == b[k] for k in a)
     # Cycles on CPU with a fixed seed and thread count: RGB is bit-identical too (README says so).
-    ra, rb = _files(dataset, ["train_pbr/*/rgb/*.png"]), _files(tmp_path / "again", ["train_pbr/*/rgb/*.png"])
-    assert ra == rb
+    # train_pbr RGB is JPEG, as the BOP datasets' PBR splits (generate.rgb_format: auto).
+    ra, rb = _files(dataset, ["train_pbr/*/rgb/*"]), _files(tmp_path / "again", ["train_pbr/*/rgb/*"])
+    assert ra and all(k.endswith(".jpg") for k in ra) and ra == rb
 
 
 def test_rerun_skips_complete_scenes_and_extends(dataset, tmp_path):

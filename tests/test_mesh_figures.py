@@ -3,7 +3,8 @@ import itertools
 import numpy as np
 import trimesh
 
-from binsight.cad.figures import diameter, farthest_point_sampling, keypoints
+from binsight.cad.figures import diameter, farthest_point_sampling
+from binsight.cad.keypoints import keypoints
 from binsight.cad.parts import build_part
 
 

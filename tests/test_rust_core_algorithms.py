@@ -359,7 +359,7 @@ def test_pose_errors_match_definitions(model, dtype):
     info = {"symmetries_discrete": [np.block([[flip, np.zeros((3, 1))], [np.zeros((1, 3)), np.ones((1, 1))]])]}
     syms = rust_core.symmetry_transforms(info)
     e2 = rust_core.pose_errors((Rg @ flip).astype(dtype), tg.astype(dtype), Rg, tg, sym_p, symmetries=syms)
-    assert e2["add"] > 10 and e2["adi"] < 1e-3 and e2["mssd"] < 1e-3
+    assert e2["add"] > 10 and e2["adi"] < 1e-3 and e2["mssd"] < 1e-3 and e2["add_sym"] < 1e-3
     assert abs(e2["re"] - 180) < 1e-3 and e2["re_sym"] < 1e-3 and e2["te_sym"] < 1e-3
 
 

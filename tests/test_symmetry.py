@@ -1,5 +1,6 @@
 import json
 
+import mesh_fixtures
 import numpy as np
 import pytest
 
@@ -55,3 +56,32 @@ def test_declared_symmetry_file_is_read_and_checked(tmp_path):
     scaled.write_text(json.dumps({"symmetries_discrete": [(np.eye(4) * 2).reshape(-1).tolist()]}))
     with pytest.raises(BinsightError, match="not a proper rotation"):
         load_declared(scaled)
+
+
+def _detect_mesh(m):
+    m.apply_translation(-(m.bounds[0] + m.bounds[1]) / 2)
+    return detect_symmetries(m, diameter(m.vertices), 0.01, 64, 50_000, 0)
+
+
+def test_an_elbow_is_c2_about_its_bisector_though_no_principal_axis_is_reliable():
+    sym = _detect_mesh(mesh_fixtures.elbow())
+    assert sym.summary == "C2"
+    axis, angle = _axis_angle(sym.discrete[0][:3, :3])
+    assert abs(angle - 180) < 0.5
+    assert abs(abs(axis @ np.array([1.0, 1.0, 0.0]) / np.sqrt(2)) - 1) < 1e-3  # the bisector
+
+
+def test_a_threaded_hex_bolt_is_c6_by_its_head_not_c64():
+    assert _detect_mesh(mesh_fixtures.threaded_hex_bolt()).summary == "C6"
+
+
+def test_a_plain_washer_is_continuous_with_a_flip():
+    sym = _detect_mesh(mesh_fixtures.washer())
+    assert sym.summary.startswith("continuous about [0.000, 0.000, 1.000]") and sym.summary.endswith("+ flip")
+    assert len(sym.continuous) == 1 and len(sym.discrete) == 1
+
+
+def _axis_angle(R):
+    angle = np.degrees(np.arccos(np.clip((np.trace(R) - 1) / 2, -1, 1)))
+    _, v = np.linalg.eigh(R + R.T)
+    return v[:, -1], angle

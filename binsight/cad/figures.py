@@ -67,10 +67,3 @@ def farthest_point_sampling(points: np.ndarray, k: int) -> np.ndarray:
         chosen.append(nxt)
         d = np.minimum(d, ((pts - pts[nxt]) ** 2).sum(1))
     return np.asarray(chosen)
-
-
-def keypoints(mesh: trimesh.Trimesh, n: int, samples: int, seed: int) -> np.ndarray:
-    """n FPS keypoints on the surface, then the model-frame centre (origin) as the last one."""
-    pts = surface_samples(mesh, samples, seed)
-    kp = pts[farthest_point_sampling(pts, n)]
-    return np.vstack([kp, np.zeros((1, 3))])

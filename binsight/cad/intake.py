@@ -16,7 +16,8 @@ import numpy as np
 import trimesh
 
 from binsight.cad.eval_model import EVAL_POINTS, eval_mesh
-from binsight.cad.figures import Figures, figures, keypoints
+from binsight.cad.figures import Figures, figures
+from binsight.cad.keypoints import keypoints
 from binsight.cad.load import check_mesh, load_mesh
 from binsight.cad.parts import PARTS, build_part
 from binsight.cad.repair import RepairReport, repair_mesh
@@ -74,7 +75,6 @@ def intake(part: str, cfg: CadConfig, obj_id: int = 1, log=print) -> IntakeResul
     centre = (lo + hi) / 2.0
     mesh.apply_translation(-centre)
     figs = figures(mesh)
-    kp = keypoints(mesh, cfg.n_keypoints, cfg.surface_samples, cfg.seed)
     if cfg.symmetry == "auto":
         sym = detect_symmetries(
             mesh, figs.diameter, cfg.symmetry_tolerance, cfg.max_symmetry_order, cfg.surface_samples, cfg.seed
@@ -84,6 +84,7 @@ def intake(part: str, cfg: CadConfig, obj_id: int = 1, log=print) -> IntakeResul
     else:
         sym = load_declared(cfg.symmetry)
     log(f"symmetry: {sym.summary}")
+    kp = keypoints(mesh, cfg.n_keypoints, cfg.surface_samples, cfg.seed, sym)
     log(
         f"diameter {figs.diameter:.3f} mm, size "
         + " x ".join(f"{s:.2f}" for s in figs.bbox_size)

@@ -67,6 +67,13 @@ class _Tester:
         d = self.tree.query(q)[0]
         return float(d.mean()), float(np.quantile(d, 0.998))
 
+    def capped(self, T: np.ndarray) -> float:
+        """Mean distance of the quick points, each capped at 10 tolerances: cheap for far-off turns,
+        whose uncapped nearest-neighbour queries are slow."""
+        q = self.quick @ T[:3, :3].T + T[:3, 3]
+        cap = 10 * self.tol
+        return float(np.minimum(self.tree.query(q, distance_upper_bound=cap)[0], cap).mean())
+
     def passes(self, T: np.ndarray) -> bool:
         # Cheap rejection first: most candidate rotations are far from symmetric.
         q = self.quick @ T[:3, :3].T + T[:3, 3]
@@ -75,7 +82,7 @@ class _Tester:
         mean, q998 = self.error(T)
         # The high quantile catches small asymmetric features (a hole, a notch); the mean catches
         # shapes that are nearly, but not, symmetric everywhere.
-        return q998 <= self.q0 + self.tol and mean <= self.mean0 + 0.25 * self.tol
+        return q998 <= self.q0 + self.tol and mean <= self.mean0 + 0.5 * self.tol
 
 
 def _candidate_axes(pts: np.ndarray) -> list[np.ndarray]:
@@ -119,16 +126,48 @@ def _order(tester: _Tester, a: np.ndarray, c: np.ndarray, max_order: int) -> int
     """Largest n such that every rotation by 2*pi*k/n about (a, c) is a symmetry; 1 if none;
     0 for a continuous symmetry."""
     for n in range(max_order, 1, -1):
-        if not tester.passes(about_point(rotation(a, 2 * np.pi / n), c)):
+        # Every k, not a sample of them: small turns of a small feature (a hex head on a long bolt)
+        # stay within the tolerance, so C64 would pass k = 1, 2, n/2 where only C6 is true.
+        if not all(tester.passes(about_point(rotation(a, 2 * np.pi * k / n), c)) for k in range(1, n)):
             continue
-        ks = sorted({2, n // 2, n - 1} - {0, 1}) if n > 2 else []
-        if all(tester.passes(about_point(rotation(a, 2 * np.pi * k / n), c)) for k in ks):
-            if n == max_order:
-                odd = (2 * np.pi * 0.1234567, 2 * np.pi * 0.3819660)
-                if all(tester.passes(about_point(rotation(a, t), c)) for t in odd):
-                    return 0
-            return n
+        if n == max_order:
+            odd = (2 * np.pi * 0.1234567, 2 * np.pi * 0.3819660)
+            if all(tester.passes(about_point(rotation(a, t), c)) for t in odd):
+                return 0
+        return n
     return 1
+
+
+def _free_directions(pts: np.ndarray, rel: float = 0.05) -> np.ndarray:
+    """Directions a symmetry axis may take that are no principal axis: a rotation symmetry keeps the
+    second moments, so its axis is a principal axis unless two moments are (nearly) equal; then it
+    may lie anywhere in their plane (a bent tube's bisector), or anywhere when all three are."""
+    vals, vecs = np.linalg.eigh(np.cov((pts - pts.mean(axis=0)).T))
+    close = [abs(vals[i] - vals[j]) <= rel * vals[2] for i, j in ((0, 1), (1, 2))]
+    if all(close):
+        i = np.arange(2000) + 0.5  # a Fibonacci half-sphere: a turn about -a is the turn about a
+        z, phi = i / 2000, np.pi * (1 + 5**0.5) * i
+        return np.c_[np.sqrt(1 - z**2) * np.cos(phi), np.sqrt(1 - z**2) * np.sin(phi), z]
+    if not any(close):
+        return np.zeros((0, 3))
+    u, w = (vecs[:, 0], vecs[:, 1]) if close[0] else (vecs[:, 1], vecs[:, 2])
+    t = np.radians(np.arange(0.0, 180.0, 0.5))
+    return np.cos(t)[:, None] * u + np.sin(t)[:, None] * w
+
+
+def _half_turn_axis(tester: _Tester, pts: np.ndarray, c: np.ndarray) -> np.ndarray | None:
+    """An axis through c among the free directions about which a 180-degree turn is a symmetry."""
+    dirs = _free_directions(pts)
+    if not len(dirs):
+        return None
+    errs = [tester.capped(about_point(rotation(d, np.pi), c)) for d in dirs]
+    best = dirs[int(np.argmin(errs))]
+    u, w = _perpendicular(best)
+    grid = [best + np.tan(np.radians(x)) * u + np.tan(np.radians(y)) * w
+            for x in np.linspace(-1.5, 1.5, 7) for y in np.linspace(-1.5, 1.5, 7)]
+    grid = [g / np.linalg.norm(g) for g in grid]
+    a = grid[int(np.argmin([tester.capped(about_point(rotation(g, np.pi), c)) for g in grid]))]
+    return a if tester.passes(about_point(rotation(a, np.pi), c)) else None
 
 
 def _flip(tester: _Tester, a: np.ndarray, c: np.ndarray, period: float) -> np.ndarray | None:
@@ -161,6 +200,10 @@ def detect_symmetries(
     orders = [(_order(tester, a, c, max_order), a) for a in _candidate_axes(pts)]
     # Continuous beats any finite order; among finite orders the highest wins.
     n, a = max(orders, key=lambda o: (o[0] == 0, o[0]))
+    if n == 1:
+        turn = _half_turn_axis(tester, pts, c)
+        if turn is not None:
+            n, a = 2, turn
     gens: list[np.ndarray] = []
     continuous: list[dict[str, list[float]]] = []
     if n == 0:

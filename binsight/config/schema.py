@@ -381,6 +381,10 @@ class GenerateConfig(Section):
     seed: int = Field(0, ge=0, description="Seed of the scene plans (with the split and scene id).")
     workers: int = Field(1, ge=1, le=64, description="Scenes generated in parallel.")
     retries: int = Field(3, ge=0, le=20, description="New attempts at a scene whose drop failed.")
+    rgb_format: Literal["auto", "png", "jpg"] = Field(
+        "auto", description="RGB files: auto = JPEG for train_pbr and PNG for test, as the BOP datasets ship them."
+    )
+    jpeg_quality: int = Field(95, ge=50, le=100, description="JPEG quality of the RGB files written as JPEG.")
     camera: CameraConfig = Field(CameraConfig(), description="Camera intrinsics.")
     view_plan: ViewPlanConfig = Field(ViewPlanConfig(), description="Camera views per scene.")
     bin: BinConfig = Field(BinConfig(), description="The bin.")

@@ -242,6 +242,29 @@ class DepthRefineConfig(Section):
         return self
 
 
+class PpfConfig(Section):
+    """The point-pair-feature baseline (Drost et al., OpenCV contrib's ppf_match_3d) on the fused depth."""
+
+    enabled: bool = Field(True, description="Run it with the other baselines.")
+    model_points: int = Field(5000, ge=100, le=100_000, description="Even surface samples of the model it trains on.")
+    relative_sampling_step: float = Field(
+        0.05, gt=0, le=0.5, description="Model (and scene) sampling: grid cells per axis = 1 / this (Drost: 0.05)."
+    )
+    relative_distance_step: float = Field(
+        0.05, gt=0, le=0.5, description="Quantisation of pair distances, as a fraction of the diameter."
+    )
+    scene_sample_step: float = Field(
+        0.2, gt=0, le=1, description="Share of the sampled scene points used as reference points (1/5 = every 5th)."
+    )
+    voxel_mm: float = Field(1.5, gt=0, le=50, description="The fused cloud keeps one mean point per voxel this size.")
+    floor_mm: float = Field(
+        2.0, ge=0, le=100, description="Points this close to the bin floor (world z = 0) are dropped."
+    )
+    normal_neighbours: int = Field(10, ge=3, le=100, description="Neighbours of the scene's normal estimates.")
+    max_poses: int = Field(40, ge=1, le=1000, description="The most-voted poses kept and refined by its ICP.")
+    icp_iterations: int = Field(100, ge=1, le=10_000, description="Iterations of its ICP.")
+
+
 class ValidateConfig(Section):
     """Validation of a trained run on held-out scenes (`binsight validate`)."""
 
@@ -263,8 +286,9 @@ class ValidateConfig(Section):
     min_visib_fract: float = Field(
         0.6, ge=0, le=1, description="Evaluated objects are this visible in most chosen views (the paper's top layer)."
     )
-    error: Literal["auto", "add", "adi"] = Field(
-        "auto", description="Pose error: ADD, ADD-S (adi), or auto = ADD-S for symmetric parts."
+    error: Literal["auto", "add", "add_sym", "adi"] = Field(
+        "auto", description="Pose error: ADD, ADD minimised over the symmetries (add_sym), ADD-S (adi), or auto = "
+        "add_sym for discrete symmetries, adi for continuous ones, add otherwise."
     )
     correct_fraction: float = Field(
         0.1, gt=0, le=1, description="Error below this fraction of the diameter: correct (green)."
@@ -295,6 +319,7 @@ class ValidateConfig(Section):
     recrop: RecropConfig = Field(RecropConfig(), description="Ours' second pass.")
     depth_refine: DepthRefineConfig = Field(DepthRefineConfig(), description="The depth and edge refinement.")
     oracle: OracleConfig = Field(OracleConfig(), description="The ground-truth oracle.")
+    ppf: PpfConfig = Field(PpfConfig(), description="The depth-only point-pair-feature baseline.")
 
     @model_validator(mode="after")
     def _fractions(self) -> ValidateConfig:

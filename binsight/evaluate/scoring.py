@@ -102,7 +102,7 @@ class Judge:
     model_points: np.ndarray
     diameter: float
     symmetries: Any  # rust_core's symmetry spec, or None
-    error_type: str  # "add" or "adi"
+    error_type: str  # "add", "add_sym" or "adi"
     correct_fraction: float  # of the diameter: green
     coarse_fraction: float  # below this: yellow; above: red
 

@@ -22,8 +22,15 @@ RESULTS_HEADER = "scene_id,im_id,obj_id,score,R,t,time"
 
 
 # --- paths ------------------------------------------------------------------------------------
-def rgb_path(scene_dir: Path, im_id: int) -> Path:
-    return Path(scene_dir) / "rgb" / f"{im_id:06d}.png"
+RGB_SUFFIXES = (".png", ".jpg", ".jpeg")  # BOP: PNG, or JPEG for the PBR splits
+
+
+def rgb_path(scene_dir: Path, im_id: int, suffix: str | None = None) -> Path:
+    """rgb/IM_ID with `suffix`; without one, the file there is (PNG, else JPEG), else the PNG's name."""
+    base = Path(scene_dir) / "rgb" / f"{im_id:06d}"
+    if suffix is not None:
+        return base.with_suffix(suffix)
+    return next((base.with_suffix(s) for s in RGB_SUFFIXES if base.with_suffix(s).is_file()), base.with_suffix(".png"))
 
 
 def depth_path(scene_dir: Path, im_id: int) -> Path:
@@ -377,11 +384,13 @@ def _read(path: Path, flags: int) -> np.ndarray:
     return img
 
 
-def write_rgb(path: str | Path, rgb: np.ndarray) -> None:
+def write_rgb(path: str | Path, rgb: np.ndarray, jpeg_quality: int = 95) -> None:
+    """PNG or JPEG by the path's suffix."""
     rgb = np.asarray(rgb)
     if rgb.ndim != 3 or rgb.shape[2] != 3 or rgb.dtype != np.uint8:
         raise BinsightError(f"expected an (H, W, 3) uint8 image, got {rgb.shape} {rgb.dtype}", file=path)
-    _encode(Path(path), cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
+    params = [cv2.IMWRITE_JPEG_QUALITY, jpeg_quality] if Path(path).suffix.lower() in (".jpg", ".jpeg") else None
+    _encode(Path(path), cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR), params)
 
 
 def read_rgb(path: str | Path) -> np.ndarray:

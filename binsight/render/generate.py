@@ -25,7 +25,7 @@ import trimesh
 from tqdm import tqdm
 
 from binsight.cad.intake import intake, write_models
-from binsight.config.schema import Config, config_to_dict
+from binsight.config.schema import Config, GenerateConfig, config_to_dict
 from binsight.io import atomic
 from binsight.io import bop as bop_io
 from binsight.io.errors import BinsightError
@@ -144,6 +144,12 @@ def run_blender(job: dict, job_dir: Path, log_path: Path) -> dict:
     return json.loads(result_path.read_text())
 
 
+def rgb_format(g: GenerateConfig, split: str) -> tuple[str, int]:
+    """(suffix, JPEG quality) of a split's RGB files."""
+    fmt = g.rgb_format if g.rgb_format != "auto" else ("jpg" if split == "train_pbr" else "png")
+    return f".{fmt}", g.jpeg_quality
+
+
 def build_scene(
     cfg: Config, out: Path, split: str, scene_id: int, models: dict[int, Model], fixed_views
 ) -> SceneReport:
@@ -182,7 +188,7 @@ def build_scene(
                 times.add("ir", result["timings"].get("ir", 0.0))
                 stereo = g.stereo if g.stereo.enabled else None
                 cam = Intrinsics(K, w, h, g.camera.depth_scale)
-                stats = write_scene(stage, result, plan, models, cam, times, stereo)
+                stats = write_scene(stage, result, plan, models, cam, times, stereo, rgb_format(g, split))
                 stats.update(
                     {
                         "attempt": attempt,

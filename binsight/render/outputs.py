@@ -14,6 +14,7 @@ import trimesh
 import rust_core
 from binsight.io import atomic
 from binsight.io import bop as bop_io
+from binsight.render.gt_info import canvas_silhouettes, gt_info_entry, touches_border
 from binsight.stereo.matching import depth_quality, stereo_depth, to_gray, view_seed
 
 
@@ -53,13 +54,6 @@ def read_pass(path: str | Path) -> np.ndarray:
     return img[:, :, 0] if img.ndim == 3 else img
 
 
-def bbox(mask: np.ndarray) -> list[int]:
-    ys, xs = np.nonzero(mask)
-    if len(xs) == 0:
-        return [-1, -1, 0, 0]
-    return [int(xs.min()), int(ys.min()), int(xs.max() - xs.min() + 1), int(ys.max() - ys.min() + 1)]
-
-
 def apply_sensor_noise(rgb: np.ndarray, noise_std: float, blur: float, exposure: float, seed: int) -> np.ndarray:
     img = rgb.astype(np.float32) * exposure
     if blur > 0.05:
@@ -80,8 +74,9 @@ class Intrinsics:
 
 
 def write_scene(scene_dir: Path, result: dict, plan: dict, models: dict[int, Model], cam: Intrinsics,
-                times: StageTimes, stereo=None) -> dict:
-    """Writes the BOP files of one scene into `scene_dir` (a staging folder). Returns per-scene stats.
+                times: StageTimes, stereo=None, rgb: tuple[str, int] = (".png", 95)) -> dict:
+    """Writes the BOP files of one scene into `scene_dir` (a staging folder), RGB as rgb = (suffix,
+    JPEG quality). Returns per-scene stats.
 
     With a StereoConfig and IR renders in `result`, depth/ holds the stereo depth and
     stereo_meta.json (beside the BOP files) its quality per image; otherwise depth/ is the ideal depth.
@@ -111,8 +106,8 @@ def write_scene(scene_dir: Path, result: dict, plan: dict, models: dict[int, Mod
         times.add("masks", time.time() - t0)
         depth_mm = _sensor_depth(scene_dir, view, v, plan, cam, depth_gt, times, stereo)
         t0 = time.time()
-        _write_images(scene_dir, view, v, plan, cam, depth_mm, depth_gt)
-        infos[v] = _write_masks(scene_dir, v, gt_parts, ras, index, depth_mm, stats)
+        _write_images(scene_dir, view, v, plan, cam, depth_mm, depth_gt, rgb)
+        infos[v] = _write_masks(scene_dir, v, gt_parts, ras, index, depth_mm, stats, instances, cam)
         if stereo is not None and "ir_left" in view:
             parts_px = np.isin(index, [p["inst"] + 1 for p in gt_parts])
             stats.setdefault("stereo", {})[str(v)] = depth_quality(depth_mm, depth_gt, parts_px)
@@ -153,40 +148,33 @@ def _sensor_depth(scene_dir: Path, view: dict, v: int, plan: dict, cam: Intrinsi
 
 
 def _write_images(scene_dir: Path, view: dict, v: int, plan: dict, cam: Intrinsics, depth_mm: np.ndarray,
-                  depth_gt: np.ndarray) -> None:
+                  depth_gt: np.ndarray, rgb_format: tuple[str, int]) -> None:
     """RGB with the sensor's noise, the sensor depth and the ideal depth of one view."""
     n = plan["noise"]
     rgb = apply_sensor_noise(bop_io.read_rgb(view["rgb"]), n["noise_std"][v], n["blur_sigma_px"][v],
                              n["exposure"][v], n["seed"] + v)
-    bop_io.write_rgb(bop_io.rgb_path(scene_dir, v), rgb)
+    bop_io.write_rgb(bop_io.rgb_path(scene_dir, v, rgb_format[0]), rgb, rgb_format[1])
     bop_io.write_depth_png(bop_io.depth_path(scene_dir, v), depth_mm, cam.depth_scale)
     bop_io.write_exr(bop_io.depth_gt_path(scene_dir, v), depth_gt)
 
 
 def _write_masks(scene_dir: Path, v: int, gt_parts: list[dict], ras: dict | None, index: np.ndarray,
-                 depth_mm: np.ndarray, stats: dict) -> list[dict]:
+                 depth_mm: np.ndarray, stats: dict, instances: list, cam: Intrinsics) -> list[dict]:
     """Each part's full and visible mask of one view; returns their scene_gt_info entries."""
+    amodals = [ras["amodal"][i] for i in range(len(gt_parts))] if ras is not None else []
+    # Only silhouettes the border cuts (or hides entirely) need the toolkit's larger canvas.
+    cut = [i for i, m in enumerate(amodals) if touches_border(m) or not m.any()]
+    canvas = dict(zip(cut, canvas_silhouettes([instances[i] for i in cut], cam.K, cam.width, cam.height),
+                      strict=True)) if cut else {}
     info = []
     for i, p in enumerate(gt_parts):
-        amodal = ras["amodal"][i]
+        amodal = amodals[i]
         visible = index == p["inst"] + 1
-        outside = int(np.count_nonzero(visible & ~amodal))
-        stats["visib_outside_amodal_px"] += outside
+        stats["visib_outside_amodal_px"] += int(np.count_nonzero(visible & ~amodal))
         visible &= amodal  # BOP: visible is a subset of the full silhouette
         bop_io.write_mask(bop_io.mask_path(scene_dir, v, i, False), amodal)
         bop_io.write_mask(bop_io.mask_path(scene_dir, v, i, True), visible)
-        n_all = int(amodal.sum())
-        n_vis = int(visible.sum())
-        info.append(
-            {
-                "bbox_obj": bbox(amodal),
-                "bbox_visib": bbox(visible),
-                "px_count_all": n_all,
-                "px_count_valid": int(np.count_nonzero(visible & (depth_mm > 0))),
-                "px_count_visib": n_vis,
-                "visib_fract": float(n_vis / n_all) if n_all else 0.0,
-            }
-        )
+        info.append(gt_info_entry(amodal, visible, depth_mm, canvas.get(i)))
     return info
 
 

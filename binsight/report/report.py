@@ -20,7 +20,9 @@ from binsight.io import atomic
 from binsight.io.bop_scene import load_scene
 
 COLOURS = {"green": (0, 200, 0), "yellow": (255, 200, 0), "red": (230, 0, 0), "ignored": (150, 150, 150)}
-LABELS = {"single_view": "single-view", "pose_fusion": "pose fusion", "ours": "ours (multi-view)", "oracle": "oracle"}
+ERROR_LABELS = {"add": "ADD", "add_sym": "ADD over the symmetries", "adi": "ADD-S"}
+LABELS = {"single_view": "single-view", "pose_fusion": "pose fusion", "ppf": "PPF", "ours": "ours (multi-view)",
+          "oracle": "oracle"}
 
 
 def _save(fig, path: Path) -> str:
@@ -165,7 +167,8 @@ def write_report(out: Path, summary: dict, tallies, scenes, data: Path, split: s
 padding:4px 8px;text-align:left}}img{{max-width:100%}}</style></head><body>
 <h1>binsight validation: object {summary['obj_id']}</h1>
 <p>{summary['scenes']} {html.escape(split)} scenes, views per scene: {summary['views']}, {summary['evaluated_objects']}
-evaluated objects (visible &ge; the threshold in most views). Error: {summary['error'].upper()}; correct below 0.1 x
+evaluated objects (visible &ge; the threshold in most views).
+Error: {ERROR_LABELS.get(summary['error'], summary['error'])}; correct below 0.1 x
 diameter ({summary['diameter_mm']:.1f} mm). Single-view is scored per view on the objects that view sees.
 Depth: {"the renderer's exact depth (validate.depth: ideal)" if summary['depth'] == 'ideal' else 'the sensor'}; every
 method {'ends with' if summary['depth_refine'] else 'without'} the depth refinement.</p>

@@ -17,9 +17,11 @@ from typing import Any
 import cv2
 import numpy as np
 
+from binsight.cad.canonical import canonical_keypoints
 from binsight.cad.rest import principal_axes, rests
 from binsight.config.train import TrainConfig
 from binsight.io import bop as bop_io
+from binsight.io.boxes import pixel_span
 from binsight.io.errors import BinsightError
 from binsight.train import augment as aug
 from binsight.train.crops import CropMap, box_centre_side, make_input, make_targets, project, warp
@@ -35,6 +37,12 @@ class ObjectInfo:
     diameter: float
     symmetries_discrete: list[list[float]]
     symmetries_continuous: list[dict[str, list[float]]]
+
+    def canonical_keypoints(self, R_m2c: np.ndarray) -> np.ndarray:
+        """The keypoints as the canonical one of the symmetric-equivalent poses places them
+        (binsight/cad/canonical.py): the training labels of a crop with rotation R_m2c."""
+        group = [np.asarray(m, np.float64).reshape(4, 4) for m in self.symmetries_discrete]
+        return canonical_keypoints(self.keypoints, np.asarray(R_m2c), group, self.symmetries_continuous)
 
 
 def load_object(root: Path, obj_id: int) -> ObjectInfo:
@@ -147,12 +155,11 @@ def scan(root: Path, obj: ObjectInfo, cfg: TrainConfig) -> list[Image]:
                     continue
                 n_obj += 1
                 if info["visib_fract"] >= dc.det_min_visib_fract and info["px_count_visib"] > 0:
-                    img.boxes.append(info["bbox_visib"])
+                    img.boxes.append(pixel_span(info["bbox_visib"]))
                 if info["visib_fract"] >= dc.min_visib_fract and info["px_count_visib"] >= dc.min_px_visib:
-                    inst = Instance(
-                        img.scene_id, im_id, g, info["bbox_visib"], gt["cam_R_m2c"], gt["cam_t_m2c"], cam["cam_K"],
-                        cam.get("cam_R_w2c"),
-                    )
+                    box = pixel_span(info["bbox_visib"])
+                    inst = Instance(img.scene_id, im_id, g, box, gt["cam_R_m2c"], gt["cam_t_m2c"], cam["cam_K"],
+                                    cam.get("cam_R_w2c"))
                     img.instances.append(inst)
             images.append(img)
     if n_obj == 0:
@@ -289,7 +296,7 @@ def build_caches(
                     f"mask size {mask.shape} != image size {depth.shape}",
                     file=bop_io.mask_path(sc, img.im_id, inst.gt_idx, visib=True),
                 )
-            uv, z = project(obj.keypoints, inst.R, inst.t, inst.K)
+            uv, z = project(obj.canonical_keypoints(inst.R), inst.R, inst.t, inst.K)
             patches.append(
                 Patch(
                     cmap,

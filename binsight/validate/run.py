@@ -40,9 +40,11 @@ from binsight.pose.fusion import (
     pose_fusion,
     single_view,
 )
+from binsight.pose.ppf import PpfModel, ppf_estimates, train_model, world_cloud
 from binsight.pose.recrop import Surface, recrop_boxes, refine, suppress_duplicates
+from binsight.report.report import ERROR_LABELS, LABELS
 
-METHODS = ("single_view", "pose_fusion", "ours", "oracle")
+METHODS = ("single_view", "pose_fusion", "ppf", "ours", "oracle")
 
 
 @dataclass
@@ -78,9 +80,18 @@ def load_object(data: Path, obj_id: int, keypoints: np.ndarray | None, error_pre
             "symmetries_continuous": [{"axis": s["axis"].tolist(), "offset": s["offset"].tolist()}
                                       for s in e["symmetries_continuous"]],
         }
-    error_type = error_pref if error_pref != "auto" else ("adi" if sym else "add")
+    error_type = error_pref if error_pref != "auto" else auto_error_type(e)
     return ObjectModel(obj_id, e["diameter"], np.asarray(keypoints, float), eval_points(data, obj_id, mesh),
                        rust_core.ModelIndex(pts, normals), sym, error_type, mesh)
+
+
+def auto_error_type(info: dict) -> str:
+    """ADD for a part without symmetry, ADD minimised over the group for discrete symmetries (ADI
+    would forgive a gear turned by half a tooth), ADI where a continuous symmetry makes the group
+    infinite."""
+    if info["symmetries_continuous"]:
+        return "adi"
+    return "add_sym" if info["symmetries_discrete"] else "add"
 
 
 def subsample(det: dict, max_pixels: int, rng: np.random.Generator) -> dict:
@@ -135,6 +146,7 @@ class Context:
     surface: Surface
     methods: list[str]
     axes: np.ndarray  # the part's principal axes, for how each part lies
+    ppf: PpfModel | None = None  # the point-pair-feature baseline's trained model
 
     @property
     def judge(self) -> Judge:
@@ -160,7 +172,7 @@ class Totals:
     tallies: dict[str, Tally]
     curve: dict[int, Tally] = field(default_factory=dict)
     stage: dict[str, float] = field(
-        default_factory=lambda: dict.fromkeys(("inference", "ours", "single_view", "pose_fusion", "oracle",
+        default_factory=lambda: dict.fromkeys(("inference", "ours", "single_view", "pose_fusion", "ppf", "oracle",
                                                "evaluation"), 0.0))
     rows: list[dict] = field(default_factory=list)
     scenes: list[SceneOutcome] = field(default_factory=list)
@@ -224,9 +236,11 @@ def _context(vc: ValidateConfig, data: Path, run: str | Path | None, oracle_only
     if len(twins):
         log(f"near-symmetry twins: {len(twins)} (180-degree turns within {vc.fusion.twin_max_fraction} x diameter)")
     methods = [m for m in METHODS if (m == "ours" and not oracle_only) or m == "oracle"
-               or (baselines and not oracle_only and m in ("single_view", "pose_fusion"))]
+               or (baselines and not oracle_only and m in ("single_view", "pose_fusion"))
+               or (baselines and not oracle_only and m == "ppf" and vc.ppf.enabled)]
     return Context(vc, obj, predictor, fusion_params(vc.fusion), twins if len(twins) else None,
-                   Surface.of(obj.mesh, vc.recrop.surface_points), methods, principal_axes(obj.points))
+                   Surface.of(obj.mesh, vc.recrop.surface_points), methods, principal_axes(obj.points),
+                   train_model(obj.mesh, vc.ppf) if "ppf" in methods else None)
 
 
 def _scene_dirs(data: Path, split: str, vc: ValidateConfig) -> list[Path]:
@@ -246,6 +260,8 @@ def estimate_scene(ctx: Context, scene: TestScene) -> SceneEstimates:
         dets = _network_estimates(ctx, scene, got)
     if "single_view" in ctx.methods:
         _baseline_estimates(ctx, scene, dets, got)
+    if ctx.ppf is not None:
+        _ppf_estimates(ctx, scene, got)
     if "oracle" in ctx.methods:
         t0 = time.time()
         vc, obj = ctx.vc, ctx.obj
@@ -292,6 +308,19 @@ def _baseline_estimates(ctx: Context, scene: TestScene, dets: list[dict], got: S
     got.seconds["pose_fusion"] = time.time() - t0 + got.seconds["single_view"]
 
 
+def _ppf_estimates(ctx: Context, scene: TestScene, got: SceneEstimates) -> None:
+    """The point-pair-feature baseline on all views' fused depth, then the refinement every method ends with."""
+    pc, V = ctx.vc.ppf, len(scene.views)
+    t0 = time.time()
+    cams = scene.cameras()
+    cloud = world_cloud(cams, [scene.depth_mm(v) for v in range(V)], pc.voxel_mm, pc.floor_mm)
+    # Normals face the cameras: their mean centre is the viewpoint.
+    eye = np.mean([-np.asarray(v.R_w2c).T @ np.asarray(v.t_w2c).reshape(3) for v in scene.views], axis=0)
+    est = suppress_duplicates(ppf_estimates(ctx.ppf, cloud, eye, pc, V), 0.1 * ctx.obj.diameter)
+    got.estimates["ppf"] = _refined(est, scene, range(V), ctx)
+    got.seconds["ppf"] = time.time() - t0
+
+
 def score_estimates(ctx: Context, scene: TestScene, got: SceneEstimates, totals: Totals) -> dict[str, list[str]]:
     """Adds the scene to every method's tally; returns each estimate's outcome per multi-view method."""
     vc, obj_id = ctx.vc, ctx.obj.obj_id
@@ -312,7 +341,7 @@ def score_estimates(ctx: Context, scene: TestScene, got: SceneEstimates, totals:
                     Truth(R_gt, t_gt, ev_v, where, gt_places, rest), judge)
     truth = Truth(R_gt, t_gt, evaluated[gt_sel], {"scene_id": scene.scene_id}, gt_places, rest)
     return {m: score_scene(totals.tallies[m], _confident(got.estimates[m], vc.min_confidence), truth, judge)
-            for m in ("ours", "pose_fusion", "oracle") if m in got.estimates}
+            for m in ("ours", "pose_fusion", "ppf", "oracle") if m in got.estimates}
 
 
 def result_rows(scene: TestScene, got: SceneEstimates, obj_id: int) -> list[dict]:
@@ -389,9 +418,6 @@ def _confident(est: list[Estimate], min_conf: float) -> list[Estimate]:
     return [e for e in est if e.confidence >= min_conf]
 
 
-LABELS = {"single_view": "single-view", "pose_fusion": "pose fusion", "ours": "ours (multi-view)", "oracle": "oracle"}
-
-
 def format_table(summary: dict) -> str:
     """The paper's Table II layout: one row per object, one column per method."""
     ms = [m for m in METHODS if m in summary["methods"]]
@@ -405,7 +431,8 @@ def format_table(summary: dict) -> str:
     err_line = f"{'mm, deg':<13}" + "".join(err(m, "mean_error") for m in ms)
     err_line += f"\n{'median':<13}" + "".join(err(m, "median_error") for m in ms)
     ap = f"{'AP':<13}" + "".join(f"{summary['methods'][m]['average_precision']:>20.3f}" for m in ms)
-    return (f"correct-detection rate (< {summary['error'].upper()} 0.1 d), {summary['evaluated_objects']} objects "
+    error = ERROR_LABELS.get(summary["error"], summary["error"])
+    return (f"correct-detection rate (< {error} 0.1 d), {summary['evaluated_objects']} objects "
             f"in {summary['scenes']} scenes\n{head}\n{line}\n{err_line}\n{ap}{rest_table(summary, ms)}")
 
 

@@ -109,6 +109,30 @@ pub fn adi(est: &Pose, gt: &Pose, pts: &[Vector3<f64>]) -> Result<f64> {
     Ok(s / pts.len() as f64)
 }
 
+/// ADD over a symmetry set: the minimum over S of ADD(est, gt·S), MSSD's minimisation with ADD's
+/// mean, so a discrete symmetry is forgiven and nothing else (ADI forgives any turn that lands the
+/// surface near itself: a gear a quarter of a tooth off). `syms` empty means the identity only.
+pub fn add_sym(est: &Pose, gt: &Pose, pts: &[Vector3<f64>], syms: &[Pose]) -> Result<f64> {
+    check_pts(pts)?;
+    let identity = [Pose::identity()];
+    let syms = if syms.is_empty() { &identity[..] } else { syms };
+    let bound = |g: &Pose, best: f64| {
+        // Stops summing once this symmetry cannot beat the best so far.
+        let limit = best * pts.len() as f64;
+        let mut sum = 0.0;
+        for p in pts {
+            sum += (est.apply(p) - g.apply(p)).norm();
+            if sum > limit {
+                return f64::INFINITY;
+            }
+        }
+        sum / pts.len() as f64
+    };
+    Ok(syms.iter().fold(f64::INFINITY, |best, s| {
+        best.min(bound(&gt.compose(s), best))
+    }))
+}
+
 /// MSSD: minimum over symmetries S of the maximum distance between `est·x` and `gt·S·x`.
 pub fn mssd(est: &Pose, gt: &Pose, pts: &[Vector3<f64>], syms: &[Pose]) -> Result<f64> {
     check_pts(pts)?;
@@ -156,6 +180,7 @@ pub fn re_te_sym(est: &Pose, gt: &Pose, syms: &[Pose]) -> (f64, f64) {
 pub enum ErrorType {
     Add,
     Adi,
+    AddSym,
     Mssd,
 }
 
@@ -165,6 +190,7 @@ impl std::str::FromStr for ErrorType {
         match s.to_ascii_lowercase().as_str() {
             "add" => Ok(ErrorType::Add),
             "adi" | "add-s" | "adds" => Ok(ErrorType::Adi),
+            "add_sym" => Ok(ErrorType::AddSym),
             "mssd" => Ok(ErrorType::Mssd),
             _ => Err(CoreError::input(
                 "error_type",
@@ -184,6 +210,7 @@ pub fn pose_error(
     match kind {
         ErrorType::Add => add(est, gt, pts),
         ErrorType::Adi => adi(est, gt, pts),
+        ErrorType::AddSym => add_sym(est, gt, pts, syms),
         ErrorType::Mssd => mssd(est, gt, pts, syms),
     }
 }
@@ -361,6 +388,45 @@ mod tests {
         let (r, t) = re_te_sym(&est, &gt, &syms);
         assert!(r < 1e-5 && t < 1e-9, "{r} {t}");
         assert!((re(&est, &gt) - 180.0).abs() < 1e-6);
+    }
+
+    #[test]
+    fn add_sym_forgives_the_group_but_not_a_turn_that_only_lands_near_itself() {
+        // A dense ring of 12 teeth (48 mm across): C12. Turned by whole teeth it is itself.
+        let n = 12;
+        let mut pts = Vec::new();
+        for i in 0..720 {
+            let a = i as f64 * std::f64::consts::TAU / 720.0;
+            let r = if (a * n as f64 / std::f64::consts::TAU).fract() < 0.5 {
+                24.0
+            } else {
+                20.0
+            };
+            pts.push(Vector3::new(r * a.cos(), r * a.sin(), (i % 5) as f64));
+        }
+        let turn = |a: f64| {
+            Pose::new(
+                crate::geom::transform::axis_angle(&Vector3::z(), a),
+                Vector3::zeros(),
+            )
+        };
+        let tooth = std::f64::consts::TAU / n as f64;
+        let group: Vec<_> = (1..n)
+            .map(|k| turn(k as f64 * tooth).to_matrix4())
+            .collect();
+        let syms = symmetry_transforms(&group, &[], DEFAULT_SYM_DISC_STEP).unwrap();
+        let gt = Pose::new(Matrix3::identity(), Vector3::new(0.0, 0.0, 500.0));
+        let by_tooth = gt.compose(&turn(5.0 * tooth));
+        assert!(add(&by_tooth, &gt, &pts).unwrap() > 20.0);
+        assert!(add_sym(&by_tooth, &gt, &pts, &syms).unwrap() < 1e-9);
+        // Half a tooth: correct at 0.1 d (4.8 mm) by ADI, not by ADD-sym.
+        let half = gt.compose(&turn(0.5 * tooth));
+        let (a, s) = (
+            adi(&half, &gt, &pts).unwrap(),
+            add_sym(&half, &gt, &pts, &syms).unwrap(),
+        );
+        assert!(a < 4.8 && s > 4.8, "adi {a} add_sym {s}");
+        assert!(add_sym(&gt, &gt, &pts, &[]).unwrap() < 1e-12);
     }
 
     #[test]

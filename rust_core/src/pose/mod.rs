@@ -4,6 +4,7 @@
 pub mod associate;
 pub mod fusion;
 pub mod icp;
+pub mod labels;
 pub mod pipeline;
 pub mod ransac;
 pub mod score;

@@ -8,6 +8,7 @@ use crate::pose::fusion::{
     check_detections, Candidate, Detection, Field, ViewMode, VoteAcc, WorldCandidate,
 };
 use crate::pose::icp::{icp, icp_stats, IcpParams, IcpResult, ModelIndex};
+use crate::pose::labels::{align, keypoint_permutations, relabel};
 use crate::pose::ransac::{ransac_buckets, Hypothesis, RansacParams};
 use crate::pose::score::{confidence, ScoreWeights};
 use nalgebra::Vector3;
@@ -464,12 +465,15 @@ pub fn estimate_poses_grouped(
             (a, vec![None; n])
         }
     };
+    // Symmetry-aware keypoints are permuted by the symmetries; 1e-3 of their spread absorbs rounding.
+    let spread = model_kps.iter().map(|o| o.norm()).fold(0.0, f64::max);
     let scene = Scene {
         cams,
         dets,
         model_kps,
         model,
         syms,
+        perms: keypoint_permutations(model_kps, syms, 1e-3 * spread.max(1e-9)),
         p,
     };
     let results: Vec<Result<Option<ObjectEstimate>>> = groups
@@ -526,13 +530,52 @@ struct Scene<'a> {
     model_kps: &'a [Vector3<f64>],
     model: &'a ModelIndex,
     syms: &'a [Pose],
+    /// The keypoint permutations the symmetries induce ([`keypoint_permutations`]), identity first.
+    perms: Vec<Vec<usize>>,
     p: &'a PipelineParams,
 }
 
 impl Scene<'_> {
+    /// One object, its detections' keypoint labels first aligned up to the part's symmetries
+    /// ([`crate::pose::labels`]).
+    fn estimate_object(
+        &self,
+        g: &Group,
+        given_start: &Option<Pose>,
+    ) -> Result<Option<ObjectEstimate>> {
+        let choice = align(self.cams, self.dets, &g.detections, &self.perms);
+        if choice.iter().all(|&c| c == 0) {
+            return self.estimate_aligned(g, given_start);
+        }
+        let mut local: Vec<Detection<'_>> = g
+            .detections
+            .iter()
+            .zip(&choice)
+            .map(|(&d, &c)| relabel(&self.dets[d], &self.perms[c]))
+            .collect();
+        if self.p.views == ViewMode::AllViews {
+            let others = (0..self.dets.len()).filter(|d| !g.detections.contains(d));
+            local.extend(others.map(|d| self.dets[d].clone()));
+        }
+        let aligned = Scene {
+            dets: &local,
+            perms: Vec::new(),
+            ..*self
+        };
+        let lg = Group {
+            detections: (0..g.detections.len()).collect(),
+            centre: g.centre,
+        };
+        let est = aligned.estimate_aligned(&lg, given_start)?;
+        Ok(est.map(|mut e| {
+            e.detections = g.detections.clone();
+            e
+        }))
+    }
+
     /// One object: RANSAC on its candidates, ICP from the best hypotheses (and the given start),
     /// the most confident result kept; None when there is no hypothesis and no start.
-    fn estimate_object(
+    fn estimate_aligned(
         &self,
         g: &Group,
         given_start: &Option<Pose>,
@@ -791,6 +834,51 @@ mod tests {
             );
             assert!(o.cloud_filtered < o.cloud_points);
         }
+    }
+
+    #[test]
+    fn views_whose_labels_differ_by_a_symmetry_still_fuse_into_one_pose() {
+        let mut rng = Rng::new(8);
+        let mut m = synth::model(&mut rng);
+        // Keypoints a half turn about z through the centre permutes: 10, their turned copies, centre.
+        let c = m.keypoints[10];
+        let turn = Pose::new(
+            crate::geom::transform::axis_angle(&Vector3::z(), std::f64::consts::PI),
+            c - crate::geom::transform::axis_angle(&Vector3::z(), std::f64::consts::PI) * c,
+        );
+        let base: Vec<_> = m.keypoints[..10].to_vec();
+        m.keypoints = base
+            .iter()
+            .copied()
+            .chain(base.iter().map(|o| turn.apply(o)))
+            .collect();
+        m.keypoints.push(c);
+        let gt = synth::pose(0.4, Vector3::new(0.0, 0.0, 20.0));
+        let cams = synth::cameras(8, gt.t);
+        let mut dets = synth::detections(&mut rng, &cams, &m, &[gt], &synth::SceneSpec::default());
+        let perms = keypoint_permutations(&m.keypoints, &[turn], 1e-6);
+        assert_eq!(perms.len(), 2);
+        // Every other view labels the part as its turned twin, as canonical training labels would.
+        for d in dets.iter_mut().skip(1).step_by(2) {
+            *d = relabel(d, &perms[1]);
+        }
+        let model = ModelIndex::new(m.points.clone(), m.normals.clone()).unwrap();
+        let p = PipelineParams::default();
+        let run = |syms: &[Pose]| {
+            let est = estimate_poses(&cams, &dets, &m.keypoints, &model, syms, &p).unwrap();
+            assert_eq!(est.len(), 1);
+            assert_eq!(est[0].detections.len(), 8);
+            (
+                add(&est[0].pose, &gt, &m.points).unwrap(),
+                est[0].uncertainty,
+            )
+        };
+        let (aligned, u_aligned) = run(&[turn]);
+        let (unaligned, u_unaligned) = run(&[]);
+        eprintln!("ADD {aligned} / {unaligned} mm, U {u_aligned} / {u_unaligned}");
+        assert!(aligned < 0.1, "ADD {aligned} mm with the labels aligned");
+        // Unaligned, half of the views disagree with any pose about every keypoint.
+        assert!(u_unaligned > 2.0 * u_aligned);
     }
 
     #[test]

@@ -35,7 +35,7 @@ pub(super) fn symmetry_transforms<'py>(
         .into_any())
 }
 
-/// {"add", "adi", "mssd", "re", "te", "re_sym", "te_sym"} of an estimate against ground truth
+/// {"add", "adi", "add_sym", "mssd", "re", "te", "re_sym", "te_sym"} of an estimate against ground truth
 /// (bop_toolkit definitions; re in degrees, distances in model units).
 #[pyfunction]
 #[pyo3(signature = (R_est, t_est, R_gt, t_gt, model_points, symmetries=None))]
@@ -53,11 +53,12 @@ pub(super) fn pose_errors<'py>(
     let g = pose_of(R_gt, t_gt, "gt")?;
     let p = pts(model_points, "model_points")?;
     let syms = super::convert::symmetries(symmetries, metrics::DEFAULT_SYM_DISC_STEP)?;
-    let (add, adi, mssd) = py
-        .detach(|| -> crate::error::Result<(f64, f64, f64)> {
+    let (add, adi, add_sym, mssd) = py
+        .detach(|| -> crate::error::Result<(f64, f64, f64, f64)> {
             Ok((
                 metrics::add(&e, &g, &p)?,
                 metrics::adi(&e, &g, &p)?,
+                metrics::add_sym(&e, &g, &p, &syms)?,
                 metrics::mssd(&e, &g, &p, &syms)?,
             ))
         })
@@ -66,6 +67,7 @@ pub(super) fn pose_errors<'py>(
     let d = PyDict::new(py);
     d.set_item("add", add)?;
     d.set_item("adi", adi)?;
+    d.set_item("add_sym", add_sym)?;
     d.set_item("mssd", mssd)?;
     d.set_item("re", metrics::re(&e, &g))?;
     d.set_item("te", metrics::te(&e, &g))?;
