@@ -19,10 +19,10 @@ def test_ppf_finds_most_parts_of_a_synthetic_scene_from_exact_depth(tmp_path):
                         cfg.floor_mm)
     assert len(cloud) > 1000 and (cloud[:, 2] > cfg.floor_mm).all()
     eye = np.mean([-v.R_w2c.T @ v.t_w2c.reshape(3) for v in scene.views], axis=0)
-    est = ppf_estimates(train_model(mesh, cfg), cloud, eye, cfg, len(scene.views))
-    assert est and all(0 <= e.confidence < 1 for e in est)
     pts = np.asarray(mesh.vertices)
     d = float(np.linalg.norm(pts.max(0) - pts.min(0)))
+    est = ppf_estimates(train_model(mesh, cfg, d), cloud, eye, cfg, len(scene.views))
+    assert est and all(0 <= e.confidence < 1 for e in est)
     found = 0
     for R, t in zip(scene.R_m2w, scene.t_m2w, strict=True):
         err = min(rust_core.pose_errors(e.R, e.t, R, t, pts)["add"] for e in est)

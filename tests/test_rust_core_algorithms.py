@@ -269,8 +269,8 @@ def test_estimate_poses_accepts_flat_candidates_and_rejects_bad_input(model):
         rust_core.estimate_poses(cams, bad, kps, index, params=_pose())
     with pytest.raises(ValueError):
         rust_core.estimate_poses(cams, dense, kps[:4], index, params=_pose())
-    with pytest.raises(ValueError, match="collinear"):
-        rust_core.estimate_poses(cams, dense, np.outer(np.arange(len(kps)), [1.0, 0, 0]), index, params=_pose())
+    with pytest.raises(ValueError, match="coincident"):  # collinear ones are a continuous symmetry's axis
+        rust_core.estimate_poses(cams, dense, np.zeros((len(kps), 3)), index, params=_pose())
     with pytest.raises(ValueError, match="unknown parameter"):
         rust_core.estimate_poses(cams, dense, kps, index, params=_pose(iters=3))
     assert rust_core.estimate_poses(cams, [], kps, index, params=_pose()) == []

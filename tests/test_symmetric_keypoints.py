@@ -1,5 +1,6 @@
 """Keypoints a part's symmetries permute, and one training label set per appearance."""
 
+import mesh_fixtures
 import numpy as np
 from scipy.spatial.transform import Rotation
 
@@ -48,3 +49,24 @@ def test_symmetric_equivalent_poses_get_the_same_training_labels():
         for S in sym.discrete:
             # The same part seen in the equivalent pose R·S: the same labels, in the same places.
             assert np.allclose(_labels(kp, R @ S[:3, :3], sym), ref, atol=1e-6)
+
+
+def test_a_washer_has_keypoints_on_its_axis_that_its_flip_swaps():
+    mesh, sym = _part(mesh_fixtures.washer())
+    kp = keypoints(mesh, 10, 20_000, 0, sym)
+    axis = np.asarray(sym.continuous[0]["axis"])
+    assert len(kp) == 5 and np.allclose(np.cross(kp, axis), 0, atol=1e-9)  # on the axis through the centre
+    flip = sym.discrete[0]
+    assert _is_permutation(kp @ flip[:3, :3].T + flip[:3, 3], kp)
+
+
+def test_a_washer_turned_about_its_axis_or_flipped_gets_the_same_labels():
+    mesh, sym = _part(mesh_fixtures.washer())
+    kp = keypoints(mesh, 10, 20_000, 0, sym)
+    axis = np.asarray(sym.continuous[0]["axis"])
+    turns = [Rotation.from_rotvec(axis * t).as_matrix() for t in (0.3, 1.7, 4.0)]
+    for R in Rotation.random(20, random_state=2).as_matrix():
+        ref = _labels(kp, R, sym)
+        for T in turns:
+            for S in (np.eye(3), sym.discrete[0][:3, :3]):
+                assert np.allclose(_labels(kp, R @ T @ S, sym), ref, atol=1e-6)

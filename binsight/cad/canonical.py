@@ -1,10 +1,15 @@
-"""One pose per appearance for a part with a discrete symmetry group: of the poses its symmetries
-make equivalent, the one training labels keypoints with, so that crops that look the same get the
-same labels (Pitteri et al., "On Object Symmetries and 6D Pose Estimation from Images", 3DV 2019)."""
+"""One pose per appearance for a symmetric part: of the poses its symmetries make equivalent, the one
+training labels keypoints with, so that crops that look the same get the same labels (Pitteri et
+al., "On Object Symmetries and 6D Pose Estimation from Images", 3DV 2019)."""
 
 from __future__ import annotations
 
 import numpy as np
+
+# With a continuous symmetry only the flip is chosen: the one that points the axis along this
+# camera-frame direction. A generic one, so that no common pose (flat or on end, seen from above)
+# sits on the boundary.
+AXIS_REFERENCE = np.array([1.0, 2.0, 3.0]) / np.sqrt(14.0)
 
 
 def canonical_symmetry(R_m2c: np.ndarray, discrete: list[np.ndarray]) -> np.ndarray:
@@ -14,11 +19,21 @@ def canonical_symmetry(R_m2c: np.ndarray, discrete: list[np.ndarray]) -> np.ndar
     return group[int(np.argmax([np.trace(R_m2c @ S[:3, :3]) for S in group]))]
 
 
+def canonical_flip(R_m2c: np.ndarray, axis: np.ndarray, discrete: list[np.ndarray]) -> np.ndarray:
+    """For a continuous symmetry about `axis`: the flip among `discrete` (an element reversing the
+    axis) when the pose's axis points away from AXIS_REFERENCE, else the identity."""
+    if (R_m2c @ axis) @ AXIS_REFERENCE >= 0:
+        return np.eye(4)
+    return next((S for S in discrete if (S[:3, :3] @ axis) @ axis < 0), np.eye(4))
+
+
 def canonical_keypoints(keypoints: np.ndarray, R_m2c: np.ndarray, discrete: list[np.ndarray],
                         continuous: list[dict]) -> np.ndarray:
-    """The model keypoints as the canonical pose places them, S·o_k, to be posed by (R, t). Parts
-    with a continuous symmetry keep their labels: no discrete choice makes them consistent."""
-    if continuous or not discrete:
+    """The model keypoints as the canonical pose places them, S·o_k, to be posed by (R, t)."""
+    if continuous:
+        S = canonical_flip(R_m2c, np.asarray(continuous[0]["axis"], float), discrete)
+    elif discrete:
+        S = canonical_symmetry(R_m2c, discrete)
+    else:
         return keypoints
-    S = canonical_symmetry(R_m2c, discrete)
     return keypoints @ S[:3, :3].T + S[:3, 3]

@@ -246,7 +246,13 @@ class PpfConfig(Section):
     """The point-pair-feature baseline (Drost et al., OpenCV contrib's ppf_match_3d) on the fused depth."""
 
     enabled: bool = Field(True, description="Run it with the other baselines.")
-    model_points: int = Field(5000, ge=100, le=100_000, description="Even surface samples of the model it trains on.")
+    model_points: int = Field(5000, ge=100, le=100_000, description="Most surface samples it trains on.")
+    model_spacing: float = Field(
+        0.025, gt=0, le=0.5, description="Spacing of those samples, as a fraction of the diameter."
+    )
+    model_max_points: int = Field(
+        1500, ge=50, le=20_000, description="Coarser spacing where more remain (training time grows as their square)."
+    )
     relative_sampling_step: float = Field(
         0.05, gt=0, le=0.5, description="Model (and scene) sampling: grid cells per axis = 1 / this (Drost: 0.05)."
     )

@@ -22,10 +22,21 @@ class PpfModel:
     cloud: np.ndarray
 
 
-def train_model(mesh: trimesh.Trimesh, cfg: PpfConfig) -> PpfModel:
-    """The point-pair table of an even surface sampling of the model."""
+def train_model(mesh: trimesh.Trimesh, cfg: PpfConfig, diameter: float) -> PpfModel:
+    """The point-pair table of an even surface sampling of the model, one point per cell of
+    model_spacing x the diameter (coarser where that leaves over model_max_points): OpenCV's own
+    sampling divides each axis' range alike, which keeps every point of a thin part (5000 points of a
+    5 mm pin: hours of training)."""
     pts, faces = trimesh.sample.sample_surface_even(mesh, cfg.model_points, seed=0)
-    cloud = np.hstack([pts, mesh.face_normals[faces]]).astype(np.float32)
+    spacing = cfg.model_spacing * diameter
+    while True:  # training time grows with the square of the points: coarser until few enough
+        # One sample per cell: the first, so that its normal is its face's.
+        _, first = np.unique(np.floor(pts / spacing).astype(np.int64), axis=0, return_index=True)
+        if len(first) <= cfg.model_max_points:
+            break
+        spacing *= 1.25
+    keep = np.sort(first)
+    cloud = np.hstack([pts[keep], mesh.face_normals[faces[keep]]]).astype(np.float32)
     detector = cv2.ppf_match_3d.PPF3DDetector(cfg.relative_sampling_step, cfg.relative_distance_step)
     detector.trainModel(cloud)
     return PpfModel(detector, cloud)

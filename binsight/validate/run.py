@@ -240,7 +240,7 @@ def _context(vc: ValidateConfig, data: Path, run: str | Path | None, oracle_only
                or (baselines and not oracle_only and m == "ppf" and vc.ppf.enabled)]
     return Context(vc, obj, predictor, fusion_params(vc.fusion), twins if len(twins) else None,
                    Surface.of(obj.mesh, vc.recrop.surface_points), methods, principal_axes(obj.points),
-                   train_model(obj.mesh, vc.ppf) if "ppf" in methods else None)
+                   train_model(obj.mesh, vc.ppf, obj.diameter) if "ppf" in methods else None)
 
 
 def _scene_dirs(data: Path, split: str, vc: ValidateConfig) -> list[Path]:

@@ -23,6 +23,71 @@ pub fn kabsch(src: &[Vector3<f64>], dst: &[Vector3<f64>], weights: Option<&[f64]
     Ok(Pose::new(r, cd - r * cs))
 }
 
+/// [`kabsch`], or where `src` is collinear (the keypoints of a part with a continuous symmetry all
+/// lie on its axis) the smallest rotation that turns src's line onto dst's: the turn about the
+/// line is the symmetry, so any one will do. Errors as [`kabsch`] on coincident or collinear `dst`.
+pub fn rigid_fit(
+    src: &[Vector3<f64>],
+    dst: &[Vector3<f64>],
+    weights: Option<&[f64]>,
+) -> Result<Pose> {
+    kabsch(src, dst, weights).or_else(|e| match line_direction(src, weights) {
+        Some((_, true)) => line_fit(src, dst, weights),
+        _ => Err(e),
+    })
+}
+
+/// The principal direction of a point set's weighted scatter, and whether the set is collinear
+/// (its second principal spread below [`DEGENERATE`] of the first); None for coincident points.
+fn line_direction(pts: &[Vector3<f64>], weights: Option<&[f64]>) -> Option<(Vector3<f64>, bool)> {
+    let (c, _) = weighted_centroids(pts, pts, weights).ok()?;
+    let mut s = Matrix3::zeros();
+    for (i, p) in pts.iter().enumerate() {
+        s += (p - c) * (p - c).transpose() * weight_at(weights, i);
+    }
+    let e = s.symmetric_eigen();
+    let mut order: Vec<usize> = (0..3).collect();
+    order.sort_by(|&a, &b| e.eigenvalues[b].total_cmp(&e.eigenvalues[a]));
+    let (l0, l1) = (e.eigenvalues[order[0]], e.eigenvalues[order[1]]);
+    if l0.is_nan() || l0 <= 0.0 {
+        return None;
+    }
+    Some((
+        e.eigenvectors.column(order[0]).into_owned(),
+        l1 < DEGENERATE * l0,
+    ))
+}
+
+/// The smallest rotation taking collinear `src`'s line onto `dst`'s principal line, ordered alike.
+fn line_fit(src: &[Vector3<f64>], dst: &[Vector3<f64>], weights: Option<&[f64]>) -> Result<Pose> {
+    check_pairs(src, dst, weights)?;
+    let (cs, cd) = weighted_centroids(src, dst, weights)?;
+    let (Some((a, _)), Some((mut b, _))) =
+        (line_direction(src, weights), line_direction(dst, weights))
+    else {
+        return Err(CoreError::input("dst", "points are coincident"));
+    };
+    let order: f64 = (0..src.len())
+        .map(|i| (src[i] - cs).dot(&a) * (dst[i] - cd).dot(&b) * weight_at(weights, i))
+        .sum();
+    if order < 0.0 {
+        b = -b;
+    }
+    let r = nalgebra::Rotation3::rotation_between(&a, &b)
+        .map(|r| r.into_inner())
+        .unwrap_or_else(|| {
+            // Opposite directions: a half turn about any axis perpendicular to a.
+            let p = if a.x.abs() < 0.9 {
+                Vector3::x()
+            } else {
+                Vector3::y()
+            };
+            let n = a.cross(&p).normalize();
+            Matrix3::identity() * -1.0 + 2.0 * n * n.transpose()
+        });
+    Ok(Pose::new(r, cd - r * cs))
+}
+
 fn check_pairs(src: &[Vector3<f64>], dst: &[Vector3<f64>], weights: Option<&[f64]>) -> Result<()> {
     if src.len() != dst.len() {
         return Err(CoreError::input(
@@ -195,5 +260,32 @@ mod tests {
         assert!(kabsch(&a, &nan, None).is_err());
         assert!(kabsch(&a, &a, Some(&[0.0; 4])).is_err());
         assert!(kabsch(&a, &a, Some(&[1.0, -1.0, 1.0, 1.0])).is_err());
+    }
+
+    #[test]
+    fn collinear_sources_are_fitted_up_to_the_turn_about_their_line() {
+        let line: Vec<_> = (0..5)
+            .map(|i| Vector3::new(0.0, 0.0, i as f64 * 10.0 - 20.0))
+            .collect();
+        let mut rng = Rng::new(9);
+        for _ in 0..20 {
+            let truth = Pose::new(rng.rotation(), Vector3::new(1.0, -2.0, 300.0));
+            let dst: Vec<_> = line.iter().map(|p| truth.apply(p)).collect();
+            let est = rigid_fit(&line, &dst, None).unwrap();
+            for (p, q) in line.iter().zip(&dst) {
+                assert!((est.apply(p) - q).norm() < 1e-9); // every point, in order
+            }
+            assert!((est.r.determinant() - 1.0).abs() < 1e-12);
+        }
+        // Not collinear: the same as kabsch. Collinear targets of a spread source: still an error.
+        let a = random_cloud(&mut rng, 6, 20.0);
+        let moved: Vec<_> = a.iter().map(|p| p + Vector3::x()).collect();
+        assert_eq!(
+            rigid_fit(&a, &moved, None).unwrap(),
+            kabsch(&a, &moved, None).unwrap()
+        );
+        assert!(rigid_fit(&a[..5], &line, None).is_err());
+        let same = vec![Vector3::new(1.0, 1.0, 1.0); 4];
+        assert!(rigid_fit(&same, &same, None).is_err());
     }
 }

@@ -882,6 +882,66 @@ mod tests {
     }
 
     #[test]
+    fn a_part_with_a_continuous_symmetry_is_found_from_keypoints_on_its_axis() {
+        // A 12 mm pin 60 mm long: its surface, and keypoints on its axis (z) and the centre.
+        let (mut points, mut normals) = (Vec::new(), Vec::new());
+        for i in 0..4000 {
+            let a = i as f64 * 2.399_963; // golden angle: evenly round and along
+            let z = (i as f64 / 4000.0 - 0.5) * 60.0;
+            points.push(Vector3::new(6.0 * a.cos(), 6.0 * a.sin(), z));
+            normals.push(Vector3::new(a.cos(), a.sin(), 0.0));
+        }
+        let keypoints = [-30.0, -10.0, 10.0, 30.0, 0.0]
+            .map(|z| Vector3::new(0.0, 0.0, z))
+            .to_vec();
+        let m = synth::Model {
+            points,
+            normals,
+            keypoints,
+        };
+        let gt = Pose::new(
+            crate::geom::transform::axis_angle(&Vector3::new(1.0, 0.2, 0.1), 1.3),
+            Vector3::new(0.0, 0.0, 20.0),
+        );
+        let cams = synth::cameras(6, gt.t);
+        let dets = synth::detections(
+            &mut Rng::new(3),
+            &cams,
+            &m,
+            &[gt],
+            &synth::SceneSpec::default(),
+        );
+        let model = ModelIndex::new(m.points.clone(), m.normals.clone()).unwrap();
+        let spin: Vec<Pose> = (0..36)
+            .map(|k| {
+                Pose::new(
+                    crate::geom::transform::axis_angle(&Vector3::z(), k as f64 * 0.1745),
+                    Vector3::zeros(),
+                )
+            })
+            .collect();
+        let est = estimate_poses(
+            &cams,
+            &dets,
+            &m.keypoints,
+            &model,
+            &spin,
+            &PipelineParams::default(),
+        )
+        .unwrap();
+        assert_eq!(est.len(), 1);
+        let e = &est[0];
+        let tilt = (e.pose.r * Vector3::z())
+            .angle(&(gt.r * Vector3::z()))
+            .to_degrees();
+        assert!(
+            tilt < 0.5 && (e.pose.t - gt.t).norm() < 0.2,
+            "axis {tilt} deg, centre {} mm",
+            (e.pose.t - gt.t).norm()
+        );
+    }
+
+    #[test]
     fn given_groups_fuse_detections_the_association_would_split() {
         let mut rng = Rng::new(6);
         let m = synth::model(&mut rng);
@@ -1020,11 +1080,9 @@ mod tests {
         assert!(estimate_poses(&cams, &two, &m.keypoints, &model, &[], &pp)
             .unwrap()
             .is_empty());
-        // Collinear model keypoints: an error.
-        let line: Vec<_> = (0..m.keypoints.len())
-            .map(|i| Vector3::new(i as f64, 0.0, 0.0))
-            .collect();
-        assert!(estimate_poses(&cams, &dets, &line, &model, &[], &pp).is_err());
+        // Coincident model keypoints: an error (collinear ones are a continuous symmetry's axis).
+        let point = vec![Vector3::new(1.0, 0.0, 0.0); m.keypoints.len()];
+        assert!(estimate_poses(&cams, &dets, &point, &model, &[], &pp).is_err());
         // Wrong number of model keypoints: an error.
         assert!(estimate_poses(&cams, &dets, &m.keypoints[..5], &model, &[], &pp).is_err());
         // A NaN candidate: an error naming the detection.

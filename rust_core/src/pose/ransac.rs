@@ -10,7 +10,7 @@
 //! distinct ones returned, best first.
 
 use crate::error::{CoreError, Result};
-use crate::geom::kabsch::kabsch;
+use crate::geom::kabsch::rigid_fit;
 use crate::geom::transform::{rotation_distance, Pose, Rng};
 use crate::pose::fusion::{Field, VoteAcc, WorldCandidate};
 use nalgebra::Vector3;
@@ -167,8 +167,8 @@ fn check_inputs(model_kps: &[Vector3<f64>], p: &RansacParams) -> Result<()> {
         ));
     }
     crate::geom::transform::check_finite(model_kps, "model_keypoints")?;
-    kabsch(model_kps, model_kps, None)
-        .map_err(|_| CoreError::input("model_keypoints", "model keypoints are collinear"))?;
+    rigid_fit(model_kps, model_kps, None)
+        .map_err(|_| CoreError::input("model_keypoints", "model keypoints are coincident"))?;
     Ok(())
 }
 
@@ -349,7 +349,7 @@ fn draw_sample(
             return None;
         }
     }
-    let pose = kabsch(&o, &q, None).ok()?;
+    let pose = rigid_fit(&o, &q, None).ok()?;
     Some((it, pose))
 }
 
@@ -430,7 +430,7 @@ fn local_optimisation(
     let mut best = *pose;
     let mut cur = inliers_of(&best, model_kps, all_pts, r2);
     for _ in 0..p.lo_iterations {
-        let Ok(next) = kabsch(&cur.0, &cur.1, Some(&cur.2)) else {
+        let Ok(next) = rigid_fit(&cur.0, &cur.1, Some(&cur.2)) else {
             break;
         };
         let nxt = inliers_of(&next, model_kps, all_pts, r2);
