@@ -70,3 +70,10 @@ def test_a_washer_turned_about_its_axis_or_flipped_gets_the_same_labels():
         for T in turns:
             for S in (np.eye(3), sym.discrete[0][:3, :3]):
                 assert np.allclose(_labels(kp, R @ T @ S, sym), ref, atol=1e-6)
+
+
+def test_keypoints_chosen_without_the_symmetries_keep_the_poses_own_labels():
+    mesh, sym = _part(build_part("nut"))
+    fps = keypoints(mesh, 10, 20_000, 0, None)  # as a dataset made before symmetric keypoints has them
+    R = Rotation.random(1, random_state=3).as_matrix()[0]
+    assert np.array_equal(canonical_keypoints(fps, R, sym.discrete, sym.continuous), fps)

@@ -27,9 +27,20 @@ def canonical_flip(R_m2c: np.ndarray, axis: np.ndarray, discrete: list[np.ndarra
     return next((S for S in discrete if (S[:3, :3] @ axis) @ axis < 0), np.eye(4))
 
 
+def permutes(keypoints: np.ndarray, S: np.ndarray, tol: float = 1e-3) -> bool:
+    """Whether S maps the keypoint set onto itself (within tol × its spread)."""
+    moved = keypoints @ S[:3, :3].T + S[:3, 3]
+    d = np.linalg.norm(moved[:, None] - keypoints[None], axis=2)
+    return bool((d.min(axis=1) <= tol * max(float(np.abs(keypoints).max()), 1e-9)).all())
+
+
 def canonical_keypoints(keypoints: np.ndarray, R_m2c: np.ndarray, discrete: list[np.ndarray],
                         continuous: list[dict]) -> np.ndarray:
-    """The model keypoints as the canonical pose places them, S·o_k, to be posed by (R, t)."""
+    """The model keypoints as the canonical pose places them, S·o_k, to be posed by (R, t). Keypoints
+    the symmetries do not permute (chosen without them) keep the pose's own labels: a canonical pose
+    would move them off the part's keypoints."""
+    if not all(permutes(keypoints, S) for S in discrete):
+        return keypoints
     if continuous:
         S = canonical_flip(R_m2c, np.asarray(continuous[0]["axis"], float), discrete)
     elif discrete:
