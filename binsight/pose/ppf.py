@@ -10,6 +10,7 @@ import cv2
 import numpy as np
 import trimesh
 
+import rust_core
 from binsight.config.validate import PpfConfig
 from binsight.pose.fusion import Estimate
 
@@ -45,14 +46,8 @@ def train_model(mesh: trimesh.Trimesh, cfg: PpfConfig, diameter: float) -> PpfMo
 def world_cloud(cameras: list[dict], depths: list[np.ndarray], voxel_mm: float, floor_mm: float) -> np.ndarray:
     """Every view's valid depth back-projected into the world frame, one mean point per voxel; points
     within floor_mm of the bin floor (binsight's world z = 0) left out, as a plane would swamp the votes."""
-    chunks = []
-    for cam, depth in zip(cameras, depths, strict=True):
-        v, u = np.nonzero(depth > 0)
-        z = depth[v, u].astype(np.float64)
-        K = np.asarray(cam["cam_K"], float)
-        p_cam = np.stack([(u - K[0, 2]) * z / K[0, 0], (v - K[1, 2]) * z / K[1, 1], z], axis=1)
-        R, t = np.asarray(cam["cam_R_w2c"], float), np.asarray(cam["cam_t_w2c"], float).reshape(3)
-        chunks.append((p_cam - t) @ R)  # camera -> world: R^T (p - t)
+    chunks = [rust_core.depth_to_cloud(depth, cam["cam_K"], cam["cam_R_w2c"], cam["cam_t_w2c"])["points"]
+              for cam, depth in zip(cameras, depths, strict=True)]
     pts = np.concatenate(chunks) if chunks else np.zeros((0, 3))
     pts = pts[pts[:, 2] > floor_mm]
     if not len(pts):
