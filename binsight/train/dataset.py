@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import hashlib
 from dataclasses import dataclass, field
+from functools import cached_property
 from pathlib import Path
 from typing import Any
 
@@ -38,11 +39,15 @@ class ObjectInfo:
     symmetries_discrete: list[list[float]]
     symmetries_continuous: list[dict[str, list[float]]]
 
+    @cached_property
+    def _group(self) -> list[np.ndarray]:
+        """The discrete symmetries as 4x4 matrices, made once rather than per crop."""
+        return [np.asarray(m, np.float64).reshape(4, 4) for m in self.symmetries_discrete]
+
     def canonical_keypoints(self, R_m2c: np.ndarray) -> np.ndarray:
         """The keypoints as the canonical one of the symmetric-equivalent poses places them
         (binsight/cad/canonical.py): the training labels of a crop with rotation R_m2c."""
-        group = [np.asarray(m, np.float64).reshape(4, 4) for m in self.symmetries_discrete]
-        return canonical_keypoints(self.keypoints, np.asarray(R_m2c), group, self.symmetries_continuous)
+        return canonical_keypoints(self.keypoints, np.asarray(R_m2c), self._group, self.symmetries_continuous)
 
 
 def load_object(root: Path, obj_id: int) -> ObjectInfo:

@@ -87,8 +87,8 @@ def load_object(data: Path, obj_id: int, keypoints: np.ndarray | None, error_pre
 
 def auto_error_type(info: dict) -> str:
     """ADD for a part without symmetry, ADD minimised over the group for discrete symmetries (ADI
-    would forgive a gear turned by half a tooth), ADI where a continuous symmetry makes the group
-    infinite."""
+    forgives the gear upside down, its hub on the wrong face), ADI where a continuous symmetry makes
+    the group infinite."""
     if info["symmetries_continuous"]:
         return "adi"
     return "add_sym" if info["symmetries_discrete"] else "add"
