@@ -4,8 +4,8 @@ default preset, train, export, validate with the baselines, and print the paper'
     .venv/bin/python bench/bench_paper.py [--parts bracket gear] [--config configs/bench_paper.yaml]
                                           [--out out/bench_paper] [--set k=v ...]
 
-Each part runs `binsight demo`'s steps into OUT/PART (resumable: re-running continues). Goals: ours
->= 95% on the bracket, >= 20 points above single-view, correct detections <= 0.5 mm and 2 deg.
+Each part runs the recipe of `binsight fit` and `binsight demo` into OUT/PART (resumable: re-running
+continues). Goals: ours >= 95% on the bracket, >= 20 points above single-view, correct detections <= 0.5 mm and 2 deg.
 """
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ import sys
 from pathlib import Path
 
 from binsight.cad.rest import RESTS
-from binsight.cli.demo import run_demo
+from binsight.cli.recipe import run_recipe
 from binsight.config.schema import load_config
 from binsight.config.train import TrainConfig
 from binsight.train import dataset as ds
@@ -29,7 +29,7 @@ def data_sizes(out: Path, cfg: TrainConfig) -> dict[str, int]:
     for split in ("train_pbr", "test"):
         scenes = [p for p in (data / split).iterdir() if p.is_dir() and p.name.isdigit()]
         sizes[f"{split} scenes"] = len(scenes)
-        sizes[f"{split} images"] = sum(len(list((p / "rgb").glob("*.png"))) for p in scenes)
+        sizes[f"{split} images"] = sum(len(list((p / "rgb").glob("*.[jp][pn]g"))) for p in scenes)
     images = ds.scan(data, ds.load_object(data, cfg.data.obj_id), cfg)
     sizes["training crops"] = sum(len(im.instances) for im in images)
     return sizes
@@ -54,7 +54,7 @@ def main() -> int:
     for part in args.parts:
         cfg = load_config(args.config, [*args.sets, f"generate.part={part}"])
         out = Path(args.out) / part
-        summary = run_demo(cfg, out)
+        summary = run_recipe(cfg, out)
         rows.append((part, summary, data_sizes(out, cfg.train)))
     ms = [m for m in METHODS if m in rows[0][1]["methods"]]
     print("\ncorrect-detection rate at 0.1 d (ADD; ADD over the symmetries, or ADD-S for continuous ones); "
@@ -71,7 +71,7 @@ def main() -> int:
             if any(cells):
                 print(f"{'  ' + rest:<10}{n:>8}" + "".join(f"{_rest_cell(c):>22}" for c in cells))
     for part, s, sizes in rows:
-        secs = s.get("demo_seconds", {})
+        secs = s.get("recipe_seconds", {})
         print(f"{part}: " + ", ".join(f"{k} {v}" for k, v in sizes.items()) + "; "
               + ", ".join(f"{k} {v / 60:.1f} min" for k, v in secs.items()))
     return 0

@@ -17,7 +17,7 @@ train:
 validate:
   views_curve: [1, 2, 3]
   report_scenes: 1
-demo:
+recipe:
   train_scenes: 3
   test_scenes: 2
   # one fine-tune on a grown training set, so the recipe of the benchmark's network runs in CI

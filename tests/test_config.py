@@ -64,3 +64,10 @@ def test_a_depth_refinement_band_that_grows_is_refused_naming_the_section():
         load_config(sets=["validate.depth_refine.tau_start_mm=2", "validate.depth_refine.tau_end_mm=3"])
     msg = str(e.value)
     assert "validate.depth_refine" in msg and "tau_end_mm must not exceed tau_start_mm" in msg
+
+
+def test_a_config_stored_before_the_recipe_rename_loads_its_demo_section_as_recipe():
+    from binsight.config.schema import Config
+
+    cfg = Config.model_validate({"demo": {"train_scenes": 28}})
+    assert cfg.recipe.train_scenes == 28

@@ -15,15 +15,19 @@ from binsight.io import bop as bop_io
 REPO = Path(__file__).resolve().parents[1]
 
 
-def test_demo_pipeline_runs_writes_bop_results_and_the_oracle_is_right(tmp_path):
-    out = tmp_path / "demo"
+def test_fit_runs_the_recipe_prints_its_budget_writes_bop_results_and_the_oracle_is_right(tmp_path):
+    out = tmp_path / "fit"
     r = subprocess.run(
-        [sys.executable, "-m", "binsight.cli.main", "demo", "--config", str(REPO / "configs" / "ci_e2e.yaml"),
+        [sys.executable, "-m", "binsight.cli.main", "fit", "bracket", "--config", str(REPO / "configs" / "ci_e2e.yaml"),
          "--out", str(out)],
         capture_output=True, text=True, timeout=1800,
     )
     assert r.returncode == 0, r.stderr[-3000:]
     assert "oracle" in r.stdout and "report:" in r.stdout
+    budget = r.stdout[r.stdout.index("time budget on this machine"):r.stdout.index("  total")]
+    for step in ("generate test", "generate 3 training scenes", "generate 4 training scenes", "train", "fine-tune 1",
+                 "validate"):
+        assert f"  {step}" in budget
     for run in ("run", "run_ft1"):
         for f in ("keypoints.onnx", "detector.onnx", "model_card.json"):
             assert (out / run / f).is_file()

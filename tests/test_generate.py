@@ -19,6 +19,7 @@ import rust_core
 from binsight.config.schema import load_config
 from binsight.io import bop as bop_io
 from binsight.io.check import check_dataset
+from binsight.io.errors import BinsightError
 from binsight.render.generate import generate
 
 REPO = Path(__file__).resolve().parents[1]
@@ -217,3 +218,13 @@ def test_mesh_collision_shapes_in_a_scaled_physics_world_do_not_interpenetrate(t
     assert reports[0].status == "done"
     stats = reports[0].stats
     assert stats["parts_kept"] == 3 and stats["max_interpenetration_mm"] <= 0.5
+
+
+def test_a_split_is_not_extended_with_scenes_of_another_seed(tmp_path):
+    out = tmp_path / "ds"
+    out.mkdir()
+    (out / "dataset_info.json").write_text(json.dumps({"splits": {"test": {"scenes": [0], "seed": 5}}}))
+    with pytest.raises(BinsightError) as e:
+        generate(load_config(TINY), out, "test")
+    assert "seed 5" in str(e.value) and "generate.seed" in str(e.value) and "dataset_info.json" in str(e.value)
+    assert not (out / "test").exists()  # nothing written

@@ -578,7 +578,7 @@ def test_every_depth_refine_setting_of_the_config_reaches_refine_depth():
                             search_crease_deg=40.0, crease_weight=2.0, crease_focal_px=700.0,
                             crease_clear_px=2.0)
     params = depth_refine_params(cfg)
-    assert len(DEPTH_REFINE_PARAMS) == len(DepthRefineConfig.model_fields) - 2  # all but what depth_refined reads
+    assert len(DEPTH_REFINE_PARAMS) == len(DepthRefineConfig.model_fields) - 3  # all but what depth_refined reads
     assert params.keep_last_supported is True
     assert (params.search_steps, params.search_step_deg) == (2, 10.0)
     assert params.search_refine_each is False
@@ -640,3 +640,52 @@ def test_parameter_classes_refuse_unknown_names_and_wrong_types():
     assert q.top_k == 3 and "top_k: 3" in repr(q)
     with pytest.raises(ValueError, match="unknown kernel"):
         rust_core.PoseParams(kernel="cauchy")
+
+
+
+def smeared_nut_views(V, F, seed):
+    """4 views of a 24 mm hex nut between two neighbours on a floor, its depth smeared (a 5 px window)
+    and noisy (1 mm) as stereo sees a part a few windows across, and its outline in the grey image."""
+    import trimesh
+    from scipy.ndimage import uniform_filter
+
+    floor = trimesh.creation.box((200, 200, 2))
+    floor.apply_translation((0, 0, -4.5))
+    poses = [(np.eye(3), np.zeros(3)), (rot([1, 0, 0], 0.3), np.array([16.0, 3.0, 3.0])),
+             (rot([0, 1, 0], -0.4), np.array([-15.0, -4.0, 2.0]))]
+    rng = np.random.default_rng(seed)
+    views = []
+    for c in cameras(4, np.zeros(3)):
+        Rw, tw = c["cam_R_w2c"], c["cam_t_w2c"]
+        meshes = [(V @ (Rw @ R).T + Rw @ t + tw, F) for R, t in poses]
+        meshes.append((np.asarray(floor.vertices) @ Rw.T + tw, np.asarray(floor.faces)))
+        depth = uniform_filter(np.asarray(rust_core.rasterize(meshes, c["cam_K"], 640, 480)["depth"], np.float32), 5)
+        depth[depth > 0] += rng.normal(0, 1.0, int((depth > 0).sum())).astype(np.float32)
+        alone = np.asarray(rust_core.rasterize(meshes[:1], c["cam_K"], 640, 480)["depth"])
+        views.append({**c, "depth": depth, "gray": np.where(alone > 0, 180.0, 90.0) + rng.normal(0, 3, alone.shape)})
+    return views
+
+
+def test_a_small_parts_refinement_bands_shrink_with_it_and_keep_it_nearer_on_smeared_stereo_depth():
+    # The bracket's 5-2 mm bands take in a small part's neighbours and floor; scaled to the part, the
+    # refinement ends nearer the truth on average over six noise draws.
+    import trimesh
+
+    from binsight.config.validate import DepthRefineConfig
+    from binsight.pose.fusion import band_scale, depth_refine_params
+
+    nut = trimesh.creation.cylinder(radius=8.5, height=7, sections=6)
+    V, F = np.asarray(nut.vertices), np.asarray(nut.faces)
+    d = float(np.linalg.norm(V.max(0) - V.min(0)))
+    cfg = DepthRefineConfig()
+    assert band_scale(cfg.band_diameter_mm, 95.5) == band_scale(cfg.band_diameter_mm, 300.0) == 1.0
+    assert depth_refine_params(cfg, d).tau_start == pytest.approx(5.0 * d / 95.5)
+    start = [(np.eye(3), np.zeros(3))]
+    err = {"fixed": [], "scaled": []}
+    for seed in range(1, 7):
+        views = smeared_nut_views(V, F, seed)
+        for name, params in (("fixed", depth_refine_params(cfg)), ("scaled", depth_refine_params(cfg, d))):
+            (r,) = rust_core.refine_depth(views, V, F, start, params)
+            assert r["success"]
+            err[name].append(add_error(np.asarray(r["R"]), np.asarray(r["t"]), np.eye(3), np.zeros(3), V))
+    assert np.mean(err["scaled"]) < 0.8 * np.mean(err["fixed"])

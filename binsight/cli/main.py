@@ -105,11 +105,18 @@ def cmd_config(args: argparse.Namespace) -> int:
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
-    from binsight.cli.demo import run_demo
+    from binsight.cli.recipe import run_recipe
     from binsight.config.schema import load_config
 
-    cfg = load_config(args.config, args.sets)
-    run_demo(cfg, args.out)
+    run_recipe(load_config(args.config, args.sets), args.out)
+    return 0
+
+
+def cmd_fit(args: argparse.Namespace) -> int:
+    from binsight.cli.recipe import run_recipe
+    from binsight.config.schema import load_config
+
+    run_recipe(load_config(args.config, [*args.sets, f"generate.part={args.part}"]), args.out)
     return 0
 
 
@@ -176,6 +183,18 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--out", default="out/demo", metavar="DIR", help="DIR/data, DIR/run, DIR/report")
     _common(d)
     d.set_defaults(func=cmd_demo, config_default="configs/demo.yaml")
+
+    t = sub.add_parser(
+        "fit",
+        help="a part's whole job: generate, train, fine-tune, export, validate with baselines; its budget first",
+        description="configs/fit.yaml by default, the same for every part: scenes sized to the part, training "
+        "by a step budget. Prints the time budget measured on this machine before the first render and the "
+        "table at the end. Resumable: re-running continues where it stopped.",
+    )
+    t.add_argument("part", metavar="PART", help="CAD file (STL, PLY, OBJ, ...) or embedded part name")
+    t.add_argument("--out", required=True, metavar="DIR", help="DIR/data, DIR/run (DIR/run_ft1, ...), DIR/report")
+    _common(t)
+    t.set_defaults(func=cmd_fit, config_default="configs/fit.yaml")
 
     b = sub.add_parser(
         "bop-params",

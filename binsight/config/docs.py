@@ -28,7 +28,7 @@ def _section(annotation: Any) -> type[BaseModel] | None:
 
 
 def _item_section(annotation: Any) -> type[BaseModel] | None:
-    """The section of a list of sections (e.g. demo.fine_tunes)."""
+    """The section of a list of sections (e.g. recipe.fine_tunes)."""
     args = typing.get_args(annotation) if typing.get_origin(annotation) is list else ()
     return _section(args[0]) if args else None
 

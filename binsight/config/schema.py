@@ -14,7 +14,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_valida
 
 from binsight.config.base import Section
 from binsight.config.train import TrainConfig
-from binsight.config.validate import DemoConfig, ValidateConfig
+from binsight.config.validate import RecipeConfig, ValidateConfig
 from binsight.io.errors import BinsightError
 
 
@@ -88,7 +88,11 @@ class ViewPlanConfig(Section):
     polar_deg: Range = Field(
         (0.0, 30.0), description="[low, high] angle of the view from the vertical, in degrees (uniform on the cap)."
     )
-    distance_mm: Range = Field((600.0, 800.0), description="[low, high] camera distance from its look-at point, in mm.")
+    distance_mm: Range | Literal["auto"] = Field(
+        "auto",
+        description="[low, high] camera distance from its look-at point, in mm; auto = from the part's size "
+        "(generate.sizing).",
+    )
     lookat_jitter_mm: float = Field(
         20.0, ge=0, le=500, description="Random offset of the look-at point, in mm (half of it vertically)."
     )
@@ -100,10 +104,12 @@ class ViewPlanConfig(Section):
     @model_validator(mode="after")
     def _ranges(self) -> ViewPlanConfig:
         _ordered("polar_deg", self.polar_deg)
-        _ordered("distance_mm", self.distance_mm)
         _ordered("roll_deg", self.roll_deg)
         if self.polar_deg[0] < 0 or self.polar_deg[1] > 89:
             raise ValueError("polar_deg must lie in [0, 89]")
+        if self.distance_mm == "auto":
+            return self
+        _ordered("distance_mm", self.distance_mm)
         if self.distance_mm[0] < 100:
             raise ValueError("distance_mm must be at least 100")
         return self
@@ -112,8 +118,8 @@ class ViewPlanConfig(Section):
 class BinConfig(Section):
     """The bin the parts are dropped into."""
 
-    inner_mm: tuple[float, float, float] = Field(
-        (300.0, 200.0, 100.0), description="Inner length, width and depth of the bin, in mm."
+    inner_mm: tuple[float, float, float] | Literal["auto"] = Field(
+        "auto", description="Inner length, width and depth of the bin, in mm; auto = from the part's size."
     )
     jitter_mm: float = Field(
         20.0, ge=0, le=200, description="Random change of each inner dimension per scene, +- this many mm."
@@ -129,7 +135,9 @@ class BinConfig(Section):
 class PartsConfig(Section):
     """The parts dropped into each bin."""
 
-    count: tuple[int, int] = Field((12, 20), description="[low, high] number of target parts (obj_id 1) per scene.")
+    count: tuple[int, int] | Literal["auto"] = Field(
+        "auto", description="[low, high] number of target parts (obj_id 1) per scene; auto = from the part's size."
+    )
     distractors: list[str] = Field(
         [], description="CAD files or embedded part names of distractors, annotated with obj_id 2, 3, ..."
     )
@@ -140,11 +148,30 @@ class PartsConfig(Section):
 
     @model_validator(mode="after")
     def _ranges(self) -> PartsConfig:
-        _ordered("count", self.count)
         _ordered("distractor_count", self.distractor_count)
+        if self.count == "auto":
+            return self
+        _ordered("count", self.count)
         if self.count[0] < 1:
             raise ValueError("count must be at least 1")
         return self
+
+
+class SizingConfig(Section):
+    """How a scene follows the part's size where bin, part count or camera distance are auto: the camera
+    stands where the part spans `part_width` of the image (within the sensor's range), the bin fills the
+    view there and the parts cover its floor."""
+
+    part_width: float = Field(
+        0.23, gt=0.01, le=1.0, description="The part's diameter over the image width at the camera's middle distance."
+    )
+    bin_fill: float = Field(
+        0.72, gt=0.1, le=1.0, description="Bin inner length over the width the view covers at the middle distance."
+    )
+    parts_per_area: float = Field(
+        2.4, gt=0, le=50, description="Target parts per diameter squared of bin floor (the pile's density)."
+    )
+    max_parts: int = Field(60, ge=1, le=1000, description="Most target parts per scene (render and physics time).")
 
 
 class PhysicsConfig(Section):
@@ -389,6 +416,9 @@ class GenerateConfig(Section):
     view_plan: ViewPlanConfig = Field(ViewPlanConfig(), description="Camera views per scene.")
     bin: BinConfig = Field(BinConfig(), description="The bin.")
     parts: PartsConfig = Field(PartsConfig(), description="The parts dropped into the bin.")
+    sizing: SizingConfig = Field(
+        SizingConfig(), description="Bin, part count and camera distance from the part's size."
+    )
     physics: PhysicsConfig = Field(PhysicsConfig(), description="The drop simulation.")
     material: MaterialConfig = Field(MaterialConfig(), description="Materials.")
     lights: LightConfig = Field(LightConfig(), description="Lights.")
@@ -407,7 +437,16 @@ class Config(Section):
     train: TrainConfig = Field(TrainConfig(), description="Training.")
     # `validate` would shadow pydantic's BaseModel.validate: the YAML key is an alias.
     validation: ValidateConfig = Field(ValidateConfig(), alias="validate", description="Validation.")
-    demo: DemoConfig = Field(DemoConfig(), description="The end-to-end demo.")
+    recipe: RecipeConfig = Field(RecipeConfig(), description="The end-to-end recipe of `fit` and `demo`.")
+
+    @model_validator(mode="before")
+    @classmethod
+    def _former_names(cls, data: Any) -> Any:
+        """Configs stored in runs from before `demo` was renamed `recipe` still load."""
+        if isinstance(data, dict) and "demo" in data and "recipe" not in data:
+            data = {**data, "recipe": data["demo"]}
+            del data["demo"]
+        return data
 
 
 def _allowed_keys(model: type[BaseModel], loc: tuple[Any, ...]) -> list[str] | None:

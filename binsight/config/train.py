@@ -132,6 +132,13 @@ class StageConfig(Section):
     """One network's optimisation (the keypoint net, then the detector)."""
 
     epochs: int = Field(30, ge=0, le=10_000, description="Training epochs; 0 = skip this network.")
+    steps: int = Field(
+        0,
+        ge=0,
+        le=10_000_000,
+        description="Step budget: > 0 trains the fewest epochs that reach it (the same time for a pile of "
+        "small parts as for a few large ones); 0 = epochs decide.",
+    )
     batch_size: int = Field(16, ge=1, le=1024, description="Samples per step.")
     lr: float = Field(2e-3, gt=0.0, le=1.0, description="Peak learning rate.")
     weight_decay: float = Field(1e-4, ge=0.0, le=1.0, description="Weight decay.")
@@ -174,7 +181,9 @@ class TrainConfig(Section):
         0.5, gt=0.0, lt=1.0, description="Inference: mask probability above which pixels cast keypoint candidates."
     )
     det_threshold: float = Field(0.3, gt=0.0, lt=1.0, description="Inference: the detector's centre score threshold.")
-    det_max_detections: int = Field(50, ge=1, le=1000, description="Most detections per image.")
+    det_max_detections: int = Field(
+        100, ge=1, le=1000, description="Most detections per image (a sized pile holds up to 60 parts)."
+    )
 
     @model_validator(mode="after")
     def _some_training(self) -> TrainConfig:

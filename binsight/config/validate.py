@@ -109,6 +109,12 @@ class DepthRefineConfig(Section):
     )
     tau_start_mm: float = Field(5.0, gt=0, le=100, description="Initial band of measured vs rendered depth, in mm.")
     tau_end_mm: float = Field(2.0, gt=0, le=100, description="Final, narrowest band, in mm.")
+    band_diameter_mm: float | None = Field(
+        95.5,
+        gt=0,
+        le=10000,
+        description="Parts smaller than this (mm) get bands shrunk by diameter / this (the bracket's); None = fixed.",
+    )
     shrink: float = Field(
         0.5,
         gt=0,
@@ -337,7 +343,7 @@ class ValidateConfig(Section):
 
 
 class FineTuneConfig(Section):
-    """One fine-tune of the demo's network: `binsight train --init` of the run before, on more scenes."""
+    """One fine-tune of the recipe's network: `binsight train --init` of the run before, on more scenes."""
 
     train_scenes: int = Field(
         ge=1, le=100_000, description="Training scenes, all of them: the earlier runs' scenes included."
@@ -350,17 +356,20 @@ class FineTuneConfig(Section):
     detector_lr: float = Field(1e-3, gt=0.0, le=1.0, description="Peak learning rate of the detector.")
 
 
-class DemoConfig(Section):
-    """`binsight demo`: sizes of the end-to-end run on an embedded part."""
+class RecipeConfig(Section):
+    """`binsight fit` and `binsight demo`: the sizes of a part's end-to-end run."""
 
     train_scenes: int = Field(12, ge=1, le=100_000, description="Training scenes of the first training.")
     test_scenes: int = Field(3, ge=1, le=100_000, description="Test scenes validated.")
+    test_seed: int | None = Field(
+        None, ge=0, description="Seed of the test scenes; None = generate.seed (the split keeps them apart)."
+    )
     fine_tunes: list[FineTuneConfig] = Field(
         [], description="Fine-tunes after the first training, in order (OUT/run_ft1, ...); the last is validated."
     )
 
     @model_validator(mode="after")
-    def _growing(self) -> DemoConfig:
+    def _growing(self) -> RecipeConfig:
         sizes = [self.train_scenes, *(f.train_scenes for f in self.fine_tunes)]
         if any(b < a for a, b in itertools.pairwise(sizes)):
             raise ValueError(f"fine_tunes' train_scenes must not shrink: {sizes}")

@@ -86,7 +86,7 @@ def objects_csv(tallies: dict[str, Tally]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def precision_at_recall(precision: np.ndarray, recall: np.ndarray, levels=(0.1, 0.25, 0.5, 0.75, 0.9)) -> dict:
+def precision_at_recall(precision: np.ndarray, recall: np.ndarray, levels=(0.1, 0.25, 0.5, 0.75, 0.8, 0.9)) -> dict:
     """Best precision reachable at each recall level (interpolated, as in average precision)."""
     out = {}
     for r in levels:

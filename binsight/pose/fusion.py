@@ -49,7 +49,8 @@ POSE_PARAMS = {
     "w_outlier": "w_outlier",
 }
 
-# Config key -> rust_core.DepthRefineParams field; `enabled` and `duplicate_radius_fraction` are Python's.
+# Config key -> rust_core.DepthRefineParams field; `enabled`, `duplicate_radius_fraction` and `band_diameter_mm`
+# are Python's.
 DEPTH_REFINE_PARAMS = {
     "iterations": "iterations", "tau_start_mm": "tau_start", "tau_end_mm": "tau_end", "shrink": "shrink",
     "kernel_scale": "kernel_scale", "min_pixels": "min_pixels", "edge_weight": "edge_weight",
@@ -120,9 +121,21 @@ def pose_fusion(per_view: dict[int, list[Estimate]], diameter: float, radius_fra
     return clusters
 
 
-def depth_refine_params(cfg: DepthRefineConfig) -> rust_core.DepthRefineParams:
-    """rust_core.refine_depth's parameters from `validate.depth_refine`."""
-    return rust_core.DepthRefineParams(**{field: getattr(cfg, key) for key, field in DEPTH_REFINE_PARAMS.items()})
+def depth_refine_params(cfg: DepthRefineConfig, diameter: float = 0.0) -> rust_core.DepthRefineParams:
+    """rust_core.refine_depth's parameters from `validate.depth_refine`, the bands scaled to a part
+    of `diameter` mm (0 = as configured)."""
+    kw = {field: getattr(cfg, key) for key, field in DEPTH_REFINE_PARAMS.items()}
+    scale = band_scale(cfg.band_diameter_mm, diameter)
+    kw["tau_start"], kw["tau_end"] = cfg.tau_start_mm * scale, cfg.tau_end_mm * scale
+    return rust_core.DepthRefineParams(**kw)
+
+
+def band_scale(reference_mm: float | None, diameter: float) -> float:
+    """The refinement bands' factor for a part of `diameter` mm: a band of the bracket's 5 mm takes in
+    the neighbours of a 17 mm nut in a pile, so bands shrink with parts below `reference_mm`."""
+    if reference_mm is None or diameter <= 0:
+        return 1.0
+    return min(1.0, diameter / reference_mm)
 
 
 def refine_views(cameras: list[dict], depths: list[np.ndarray], grays: list[np.ndarray] | None) -> list[dict]:
@@ -143,7 +156,7 @@ def depth_refined(estimates: list[Estimate], cameras: list[dict], depths: list[n
         return estimates
     views = refine_views(cameras, depths, grays)
     out = rust_core.refine_depth(views, mesh_vertices, mesh_faces, [(e.R, e.t) for e in estimates],
-                                 depth_refine_params(cfg))
+                                 depth_refine_params(cfg, diameter))
     refined = [replace(e, R=np.asarray(r["R"]), t=np.asarray(r["t"]), support=r["support"]) if r["success"] else e
                for e, r in zip(estimates, out, strict=True)]
     return merge_duplicates(refined, cfg.duplicate_radius_fraction * diameter)

@@ -32,6 +32,7 @@ from binsight.io.errors import BinsightError
 from binsight.io.targets import write_test_targets
 from binsight.render.outputs import Intrinsics, Model, StageTimes, max_interpenetration_mm, write_scene
 from binsight.scene.plan import load_view_file, plan_scene
+from binsight.scene.sizing import sized
 
 SPLITS = ("train_pbr", "test")
 
@@ -237,6 +238,12 @@ def generate(
     _check_out_dir(out)
     fixed = load_view_file(cfg.generate.view_plan.poses_file) if cfg.generate.view_plan.poses_file else None
     models = prepare_models(cfg, out)  # refuses bad CAD before anything renders
+    cfg = cfg.model_copy(deep=True)
+    cfg.generate = sized(cfg.generate, models[1].diameter)  # recorded resolved in dataset_info.json
+    size = cfg.generate
+    print(f"scenes for a {models[1].diameter:.1f} mm part: bin {'x'.join(f'{v:.0f}' for v in size.bin.inner_mm)} mm, "
+          f"{size.parts.count[0]}-{size.parts.count[1]} parts, camera at "
+          f"{size.view_plan.distance_mm[0]:.0f}-{size.view_plan.distance_mm[1]:.0f} mm")
     K, w, h = camera_K(cfg)
     bop_io.write_camera(
         out / "camera.json",
@@ -244,6 +251,12 @@ def generate(
          "depth_scale": cfg.generate.camera.depth_scale},
     )
     g = cfg.generate
+    info_path = out / "dataset_info.json"
+    info = json.loads(info_path.read_text()) if info_path.exists() else {}
+    seed_before = info.get("splits", {}).get(split, {}).get("seed")
+    if seed_before is not None and seed_before != g.seed and info["splits"][split].get("scenes"):
+        raise BinsightError(f"the {split} split was generated with seed {seed_before}, not {g.seed}; "
+                            "use another --out, or the same seed to extend it", file=info_path, field="generate.seed")
     (out / split).mkdir(parents=True, exist_ok=True)
     for stale in [*(out / split).glob(".*.partial"), *(out / split).glob(".*.old")]:
         shutil.rmtree(stale, ignore_errors=True)  # left by a run that was killed mid-scene
@@ -277,12 +290,12 @@ def generate(
             f"{k} {v:.1f} / {v / n_views:.2f}" for k, v in sorted(totals.items())))
     print(f"{split}: {len(done)} scenes written, {sum(r.status == 'skipped' for r in reports)} already complete, "
           f"{sum(r.status == 'failed' for r in reports)} failed")
-    info_path = out / "dataset_info.json"
     info = json.loads(info_path.read_text()) if info_path.exists() else {}
     info.update({"config": config_to_dict(cfg), "packages": package_versions(), "seed": g.seed})
     info.setdefault("splits", {})[split] = {
         "scenes": sorted(int(p.name) for p in (out / split).iterdir() if p.is_dir() and p.name.isdigit()),
         "failed": [r.scene_id for r in reports if r.status == "failed"],
+        "seed": g.seed,
     }
     atomic.write_json(info_path, info)
     if split == "test":

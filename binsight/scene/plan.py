@@ -15,6 +15,7 @@ import numpy as np
 
 from binsight.config.schema import GenerateConfig, LightConfig, ViewPlanConfig
 from binsight.io.errors import BinsightError
+from binsight.scene.sizing import sized
 
 PALETTES = {
     "steel": (0.62, 0.63, 0.65),
@@ -140,6 +141,7 @@ def plan_scene(
 ) -> ScenePlan:
     """Everything random about one scene, drawn from one generator in a fixed order (bin, ground, parts,
     views, lights, world, noise): the same seed gives the same scene."""
+    cfg = sized(cfg, diameters[1])
     # The split is part of the seed: a test split never repeats the training scenes.
     seed = [cfg.seed, split_index, scene_id, attempt]
     rng = np.random.default_rng(seed)

@@ -437,6 +437,11 @@ def _new_state(config: Config, data_dir: Path, prep) -> dict[str, Any]:
     }
 
 
+def stage_epochs(sc: StageConfig, steps_per_epoch: int) -> int:
+    """The stage's epochs: its own, or the fewest that reach its step budget."""
+    return sc.epochs if not sc.steps else max(1, math.ceil(sc.steps / max(steps_per_epoch, 1)))
+
+
 def _train_stage(tr: _Run, si: int, name: str, sig: _Signals) -> None:
     """One network's epochs, from where the state says this stage stands."""
     state, cfg, prep = tr.state, tr.cfg, tr.prep
@@ -451,21 +456,22 @@ def _train_stage(tr: _Run, si: int, name: str, sig: _Signals) -> None:
     model = tr.models[name]
     bs = min(sc.batch_size, len(tr_idx))
     steps = len(tr_idx) // bs
+    epochs = stage_epochs(sc, steps)
     opt = torch.optim.AdamW(model.parameters(), lr=sc.lr, weight_decay=sc.weight_decay)
-    sched = torch.optim.lr_scheduler.LambdaLR(opt, lr_lambda(sc, steps * sc.epochs))
+    sched = torch.optim.lr_scheduler.LambdaLR(opt, lr_lambda(sc, steps * epochs))
     if state["optimizer"] is not None:
         opt.load_state_dict(state["optimizer"])
         sched.load_state_dict(state["scheduler"])
     from tqdm import tqdm
 
-    bar = tqdm(total=steps * sc.epochs, initial=state["epoch"] * steps + state["pos"], desc=name, unit="step",
+    bar = tqdm(total=steps * epochs, initial=state["epoch"] * steps + state["pos"], desc=name, unit="step",
                disable=not cfg.progress, dynamic_ncols=True)
     model.train()
-    for epoch in range(state["epoch"], sc.epochs):
+    for epoch in range(state["epoch"], epochs):
         perm = np.random.default_rng([cfg.seed, si, epoch, 99]).permutation(tr_idx)
         losses = _train_epoch(tr, name, model, opt, sched, data, perm[: steps * bs], bs, epoch, bar, sig)
-        if (epoch + 1) % cfg.val_every == 0 or epoch + 1 == sc.epochs:
-            _validate_epoch(tr, name, model, data, va_idx, epoch, sc.epochs, losses, bar)
+        if (epoch + 1) % cfg.val_every == 0 or epoch + 1 == epochs:
+            _validate_epoch(tr, name, model, data, va_idx, epoch, epochs, losses, bar)
         state.update(epoch=epoch + 1, pos=0)
         tr.snapshot(opt, sched)
     bar.close()
