@@ -30,10 +30,10 @@ import numpy as np
 import rust_core
 from binsight.cad.symmetry import rotation
 from binsight.config.schema import load_config
+from binsight.estimate.part import load_object
 from binsight.io import bop as bop_io
 from binsight.io.bop_scene import load_scene, scene_dirs
 from binsight.pose.fusion import depth_refine_params, fusion_params, refine_views
-from binsight.validate.run import load_object
 
 
 def object_cloud(scene, g: int, depth_of) -> np.ndarray:

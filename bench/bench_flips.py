@@ -32,12 +32,12 @@ import numpy as np
 from binsight.cad.rest import principal_axes, resting_axis
 from binsight.cad.twins import near_symmetry_twins
 from binsight.config.schema import load_config
+from binsight.estimate.part import load_object
 from binsight.infer.predictor import Predictor
 from binsight.io import bop as bop_io
 from binsight.io.bop_scene import load_scene, scene_dirs
 from binsight.io.errors import BinsightError
 from binsight.train import crops
-from binsight.validate.run import load_object
 
 SEPARATION_PX = 8.0
 

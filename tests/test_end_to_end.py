@@ -4,24 +4,33 @@ network is weak, but the oracle run proves the geometry end to end on rendered s
 from __future__ import annotations
 
 import json
+import shutil
 import subprocess
 import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from binsight.io import bop as bop_io
 
 REPO = Path(__file__).resolve().parents[1]
 
 
-def test_fit_runs_the_recipe_prints_its_budget_writes_bop_results_and_the_oracle_is_right(tmp_path):
-    out = tmp_path / "fit"
+@pytest.fixture(scope="module")
+def fitted(tmp_path_factory):
+    """`binsight fit` of the bracket at the CI config: its folder and the completed process."""
+    out = tmp_path_factory.mktemp("e2e") / "fit"
     r = subprocess.run(
         [sys.executable, "-m", "binsight.cli.main", "fit", "bracket", "--config", str(REPO / "configs" / "ci_e2e.yaml"),
          "--out", str(out)],
         capture_output=True, text=True, timeout=1800,
     )
+    return out, r
+
+
+def test_fit_runs_the_recipe_prints_its_budget_writes_bop_results_and_the_oracle_is_right(fitted):
+    out, r = fitted
     assert r.returncode == 0, r.stderr[-3000:]
     assert "oracle" in r.stdout and "report:" in r.stdout
     budget = r.stdout[r.stdout.index("time budget on this machine"):r.stdout.index("  total")]
@@ -63,3 +72,68 @@ def test_fit_runs_the_recipe_prints_its_budget_writes_bop_results_and_the_oracle
         assert {r: n["n_gt"] for r, n in s["by_rest"].items()} == {r: [c[4] for c in cells].count(r)
                                                                    for r in s["by_rest"]}
     assert "By how the part lies" in html
+
+
+def _estimate(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "binsight.cli.main", "estimate",
+                           "--config", str(REPO / "configs" / "ci_e2e.yaml"), *args],
+                          capture_output=True, text=True, timeout=600)
+
+
+def test_estimate_on_a_scene_without_ground_truth_gives_validates_poses_for_ours(fitted, tmp_path):
+    out, r = fitted
+    assert r.returncode == 0, r.stderr[-3000:]
+    run = out / "run_ft1"
+    card = json.loads((run / "model_card.json").read_text())
+    assert card["thresholds"]["accept_precision"] == 0.99 and "review" in card["thresholds"]
+    scene = tmp_path / "captured" / "test" / "000000"
+    shutil.copytree(out / "data" / "test" / "000000", scene,
+                    ignore=shutil.ignore_patterns("scene_gt*.json", "mask*", "depth_gt"))
+    shutil.copytree(out / "data" / "models", tmp_path / "captured" / "models")
+    e = _estimate("--run", str(run), "--scene", str(scene), "--out", str(tmp_path / "est"))
+    assert e.returncode == 0, e.stderr[-3000:]
+    summary = json.loads((out / "report" / "summary.json").read_text())
+
+    def rows(path: Path) -> list[tuple]:
+        return sorted((a["im_id"], round(a["score"], 9), *np.round(a["R"], 6).ravel(), *np.round(a["t"], 4))
+                      for a in bop_io.read_results_csv(path) if a["scene_id"] == 0)
+
+    got = rows(tmp_path / "est" / "binsight_captured-test.csv")
+    assert got == rows(out / "report" / summary["results_file"])
+    poses = json.loads((tmp_path / "est" / "poses.json").read_text())
+    assert len(poses["estimates"]) * len(list((scene / "rgb").iterdir())) == len(got)
+    assert sum(poses["counts"].values()) == len(poses["estimates"])
+    for p in poses["estimates"]:
+        assert p["decision"] in ("accept", "review", "reject")
+        assert len(p["keypoint_uncertainty"]) == card["n_keypoints"]
+    assert len(list((tmp_path / "est" / "overlay").glob("*.png"))) == len(list((scene / "rgb").iterdir()))
+
+
+def test_estimate_refuses_a_missing_camera_pose_a_depth_of_another_size_and_another_parts_run(fitted, tmp_path):
+    out, r = fitted
+    assert r.returncode == 0, r.stderr[-3000:]
+    run = out / "run_ft1"
+    scene = tmp_path / "d" / "test" / "000000"
+    shutil.copytree(out / "data" / "test" / "000000", scene, ignore=shutil.ignore_patterns("scene_gt*.json"))
+    shutil.copytree(out / "data" / "models", tmp_path / "d" / "models")
+    cams = json.loads((scene / "scene_camera.json").read_text())
+    del cams["1"]["cam_R_w2c"], cams["1"]["cam_t_w2c"]  # a view the arm did not report
+    (scene / "scene_camera.json").write_text(json.dumps(cams))
+    e = _estimate("--run", str(run), "--scene", str(scene), "--out", str(tmp_path / "est"))
+    assert e.returncode == 2 and "1.cam_R_w2c" in e.stderr and "scene_camera.json" in e.stderr
+    assert "Traceback" not in e.stderr and not (tmp_path / "est").exists()
+    shutil.copy(out / "data" / "test" / "000000" / "scene_camera.json", scene / "scene_camera.json")
+    depth = scene / "depth" / "000001.png"
+    import cv2
+
+    cv2.imwrite(str(depth), np.zeros((10, 12), np.uint16))
+    e = _estimate("--run", str(run), "--scene", str(scene), "--out", str(tmp_path / "est"))
+    assert e.returncode == 2 and "000001.png" in e.stderr and "12x10" in e.stderr
+    assert not (tmp_path / "est").exists()
+    other = tmp_path / "gear"
+    c = subprocess.run([sys.executable, "-m", "binsight.cli.main", "cad", "gear", "--out", str(other)],
+                       capture_output=True, text=True, timeout=300)
+    assert c.returncode == 0, c.stderr
+    shutil.copy(out / "data" / "test" / "000000" / "depth" / "000001.png", depth)
+    e = _estimate("--run", str(run), "--scene", str(scene), "--out", str(tmp_path / "est"), "--data", str(other))
+    assert e.returncode == 2 and "trained for another part" in e.stderr and "models_info.json" in e.stderr

@@ -77,7 +77,7 @@ def test_a_gear_upside_down_is_wrong_and_turned_by_whole_teeth_right():
     from binsight.cad.figures import diameter, surface_samples
     from binsight.cad.parts import build_part
     from binsight.cad.symmetry import about_point, rotation
-    from binsight.validate.run import auto_error_type
+    from binsight.estimate.part import auto_error_type
 
     gear = build_part("gear")
     gear.apply_translation(-(gear.bounds[0] + gear.bounds[1]) / 2)

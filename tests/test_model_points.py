@@ -11,8 +11,8 @@ import rust_core
 from binsight.cad.intake import intake, write_models
 from binsight.cad.model_points import eval_points, surface_points
 from binsight.config.schema import CadConfig
+from binsight.estimate.part import load_object
 from binsight.io.errors import BinsightError
-from binsight.validate.run import load_object
 
 
 def _turn_about_the_crowded_end(deg: float) -> tuple[np.ndarray, np.ndarray]:

@@ -63,7 +63,8 @@ def test_refine_fuses_a_group_with_the_views_it_missed(model):
     assert add_error(coarse.R, coarse.t, Rg, tg, p) > 5.0
     recrops = {0: [d for d in dets if d["view"] >= 2]}
     (out,) = refine(cams, first_dets, [coarse], recrops, kps, index, None, params)
-    assert out.views == list(range(8)) and out.detections == list(range(8))
+    # All eight views support it; its detections stay indices into the first pass's list (the re-crops have none).
+    assert out.views == list(range(8)) and out.detections == e.detections
     assert add_error(out.R, out.t, Rg, tg, p) < 0.5
     # Without re-crops an estimate stays exactly as it was.
     assert refine(cams, first_dets, [coarse], {}, kps, index, None, params)[0] is coarse

@@ -679,7 +679,7 @@ def test_a_small_parts_refinement_bands_shrink_with_it_and_keep_it_nearer_on_sme
     d = float(np.linalg.norm(V.max(0) - V.min(0)))
     cfg = DepthRefineConfig()
     assert band_scale(cfg.band_diameter_mm, 95.5) == band_scale(cfg.band_diameter_mm, 300.0) == 1.0
-    assert depth_refine_params(cfg, d).tau_start == pytest.approx(5.0 * d / 95.5)
+    assert depth_refine_params(cfg, d).tau_start == pytest.approx(5.0 * d / 95.0)
     start = [(np.eye(3), np.zeros(3))]
     err = {"fixed": [], "scaled": []}
     for seed in range(1, 7):

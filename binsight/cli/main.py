@@ -76,6 +76,16 @@ def cmd_validate(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_estimate(args: argparse.Namespace) -> int:
+    from binsight.cli.estimate import estimate_scene_folder
+    from binsight.config.schema import load_config
+
+    cfg = load_config(args.config, args.sets)
+    estimate_scene_folder(cfg, Path(args.run), Path(args.scene), Path(args.out),
+                          Path(args.data) if args.data else None, args.method)
+    return 0
+
+
 def cmd_bop_params(args: argparse.Namespace) -> int:
     from binsight.config.schema import load_config
     from binsight.io.bop import dataset_name
@@ -174,6 +184,22 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--oracle-only", action="store_true", help="only the ground-truth oracle (no network needed)")
     _common(v)
     v.set_defaults(func=cmd_validate)
+
+    e = sub.add_parser(
+        "estimate",
+        help="a validated run on captured views (a BOP scene folder without ground truth): poses, overlays",
+        description="The method of `validate` on one scene folder (rgb/, depth/, scene_camera.json with cam_K, "
+        "depth_scale and cam_R_w2c/cam_t_w2c on every image); writes OUT/METHOD_DATASET-SPLIT.csv (BOP results), "
+        "OUT/poses.json (world frame, with each estimate's decision at the run's calibrated thresholds) and "
+        "OUT/overlay/IM_ID.png. Example: binsight estimate --run out/fit/run --scene captures/test/000000 --out est",
+    )
+    e.add_argument("--run", required=True, metavar="RUN", help="exported run (validated: its thresholds decide)")
+    e.add_argument("--scene", required=True, metavar="DIR", help="BOP scene folder: DATASET/SPLIT/SCENE_ID")
+    e.add_argument("--out", required=True, metavar="OUT", help="output folder (replaced as a whole)")
+    e.add_argument("--data", metavar="DIR", help="dataset with the part's models/ (default: the scene's, two up)")
+    e.add_argument("--method", default="ours", choices=["ours", "single_view", "pose_fusion"])
+    _common(e)
+    e.set_defaults(func=cmd_estimate)
 
     d = sub.add_parser(
         "demo",

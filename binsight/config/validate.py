@@ -56,6 +56,25 @@ class FusionConfig(Section):
     )
 
 
+class CameraErrorConfig(Section):
+    """Errors of the camera poses the Estimator sees (never of the renders), as a robot's kinematics and
+    hand-eye calibration give them: a fixed hand-eye offset and noise per view, in the camera frame."""
+
+    translation_mm: float = Field(0.0, ge=0, le=100, description="Std of the per-view noise per axis, in mm.")
+    rotation_deg: float = Field(0.0, ge=0, le=30, description="Std of the per-view rotation noise per axis, in deg.")
+    hand_eye_mm: list[float] = Field(
+        [0.0, 0.0, 0.0], min_length=3, max_length=3, description="Fixed hand-eye translation error (x, y, z), mm."
+    )
+    hand_eye_deg: list[float] = Field(
+        [0.0, 0.0, 0.0], min_length=3, max_length=3, description="Fixed hand-eye rotation error (rotation vector), deg."
+    )
+    seed: int = Field(0, ge=0, description="Seed of the per-view noise (with the scene and image ids).")
+
+    @property
+    def active(self) -> bool:
+        return bool(self.translation_mm or self.rotation_deg or any(self.hand_eye_mm) or any(self.hand_eye_deg))
+
+
 class OracleConfig(Section):
     """Ground-truth heatmaps, votes and masks: the upper bound of the geometry."""
 
@@ -110,10 +129,10 @@ class DepthRefineConfig(Section):
     tau_start_mm: float = Field(5.0, gt=0, le=100, description="Initial band of measured vs rendered depth, in mm.")
     tau_end_mm: float = Field(2.0, gt=0, le=100, description="Final, narrowest band, in mm.")
     band_diameter_mm: float | None = Field(
-        95.5,
+        95.0,
         gt=0,
         le=10000,
-        description="Parts smaller than this (mm) get bands shrunk by diameter / this (the bracket's); None = fixed.",
+        description="Parts smaller than this (mm; the bracket: 95.5) get bands shrunk by diameter / this; None = off.",
     )
     shrink: float = Field(
         0.5,
@@ -319,6 +338,16 @@ class ValidateConfig(Section):
     min_confidence: float = Field(
         0.0, ge=0, le=1, description="Estimates below this confidence are dropped before evaluation."
     )
+    accept_precision: float = Field(
+        0.99, gt=0, le=1,
+        description="The accept threshold written into the run's model card keeps ours' precision at least this.",
+    )
+    review_precision: float = Field(
+        0.9, gt=0, le=1, description="The review threshold keeps this precision; below it, estimates are rejected."
+    )
+    write_thresholds: bool = Field(
+        True, description="Write the thresholds ours reached on these test scenes into the run's model card."
+    )
     report_scenes: int = Field(3, ge=0, le=1000, description="Scenes with a contact sheet in the report.")
     threads: int = Field(2, ge=1, le=256, description="CPU threads of the network inference.")
     det_threshold: float | None = Field(
@@ -331,6 +360,9 @@ class ValidateConfig(Section):
     recrop: RecropConfig = Field(RecropConfig(), description="Ours' second pass.")
     depth_refine: DepthRefineConfig = Field(DepthRefineConfig(), description="The depth and edge refinement.")
     oracle: OracleConfig = Field(OracleConfig(), description="The ground-truth oracle.")
+    camera_error: CameraErrorConfig = Field(
+        CameraErrorConfig(), description="Camera-pose errors applied to what the methods see (not the oracle)."
+    )
     ppf: PpfConfig = Field(PpfConfig(), description="The depth-only point-pair-feature baseline.")
 
     @model_validator(mode="after")
@@ -339,6 +371,8 @@ class ValidateConfig(Section):
             raise ValueError("coarse_fraction must be greater than correct_fraction")
         if any(v < 1 for v in self.views_curve):
             raise ValueError("views_curve entries must be at least 1")
+        if self.review_precision > self.accept_precision:
+            raise ValueError("review_precision must not exceed accept_precision")
         return self
 
 

@@ -184,3 +184,16 @@ def _tally_truth(tally: Tally, estimates: list[Estimate], R_est: np.ndarray, t_e
             tally.objects.append({**truth.row(g), "outcome": kind, "te_mm": float(pe["te_sym"]),
                                   "re_deg": float(pe["re_sym"]), "confidence": float(estimates[i].confidence),
                                   "uncertainty": float(estimates[i].uncertainty)})
+
+
+def operating_point(pr: dict | None, target: float) -> dict | None:
+    """The lowest confidence threshold whose accepted estimates keep precision >= `target` (the most
+    recall at that precision), from a summary's "pr" curve; None if no threshold reaches it."""
+    if not pr:
+        return None
+    p, r, t = (np.asarray(pr[k], float) for k in ("precision", "recall", "thresholds"))
+    ok = np.nonzero(p >= target)[0]
+    if not len(ok):
+        return None
+    i = ok[np.argmax(r[ok])]
+    return {"threshold": float(t[i]), "precision": float(p[i]), "recall": float(r[i])}

@@ -32,6 +32,7 @@ the candidate is the point on the ray through it at planar depth z + dz: p = (z 
 from __future__ import annotations
 
 import json
+import time
 from pathlib import Path
 from typing import Any
 
@@ -147,13 +148,17 @@ class Predictor:
         cam_R_w2c: np.ndarray | None = None,
         cam_t_w2c: np.ndarray | None = None,
         boxes: np.ndarray | None = None,
+        seconds: dict[str, float] | None = None,
     ) -> dict[str, Any]:
-        """See the module docstring. `boxes` (n, 4) skips the detector (scores are then 1)."""
+        """See the module docstring. `boxes` (n, 4) skips the detector (scores are then 1). `seconds`, if
+        given, gains each stage's time: detector, crops, keypoint network, candidates."""
+        clock = _Clock(seconds)
         h, w = depth_mm.shape
         if rgb.shape[:2] != (h, w):
             raise BinsightError(f"RGB {rgb.shape[:2]} and depth {depth_mm.shape} sizes differ", field="rgb")
         if boxes is None:
             boxes, scores = self.detect(rgb, depth_mm)
+            clock.lap("detector")
         else:
             boxes, scores = np.asarray(boxes, np.float64).reshape(-1, 4), np.ones(len(boxes), np.float32)
         view: dict[str, Any] = {
@@ -175,7 +180,9 @@ class Predictor:
                 for m in maps
             ]
         )
+        clock.lap("crops")
         out = self.run_crops(inputs)
+        clock.lap("keypoint network")
         Kinv = np.linalg.inv(view["K"])
         for n, m in enumerate(maps):
             view["detections"].append(
@@ -190,7 +197,21 @@ class Predictor:
                     ),
                 }
             )
+        clock.lap("candidates")
         return view
+
+
+class _Clock:
+    """Adds the time since the last lap to `seconds[stage]`; does nothing without a dict."""
+
+    def __init__(self, seconds: dict[str, float] | None) -> None:
+        self.seconds, self.t = seconds, time.perf_counter()
+
+    def lap(self, stage: str) -> None:
+        if self.seconds is not None:
+            now = time.perf_counter()
+            self.seconds[stage] = self.seconds.get(stage, 0.0) + now - self.t
+            self.t = now
 
 
 def candidates(

@@ -94,13 +94,14 @@ def multi_view(cameras: list[dict], detections: list[dict], keypoints: np.ndarra
 
 def single_view(cameras: list[dict], detections: list[dict], keypoints, model, symmetries,
                 params: rust_core.PoseParams, twins: np.ndarray | None = None) -> dict[int, list[Estimate]]:
-    """Each view alone: its candidates, its heatmaps, its cloud."""
+    """Each view alone: its candidates, its heatmaps, its cloud (detections: indices into `detections`)."""
     per_view: dict[int, list[Estimate]] = {}
     for v, cam in enumerate(cameras):
-        dets = [{**d, "view": 0} for d in detections if d["view"] == v]
-        est = multi_view([cam], dets, keypoints, model, symmetries, params, twins)
+        index = [i for i, d in enumerate(detections) if d["view"] == v]
+        est = multi_view([cam], [{**detections[i], "view": 0} for i in index], keypoints, model, symmetries, params,
+                         twins)
         for e in est:
-            e.views = [v]
+            e.views, e.detections = [v], [index[j] for j in e.detections]
         per_view[v] = est
     return per_view
 

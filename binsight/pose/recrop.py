@@ -14,7 +14,7 @@ The first pass's pose is good enough to say where the part is in the others.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import trimesh
@@ -93,7 +93,8 @@ def refine(cams: list[dict], dets: list[dict], estimates: list[Estimate], recrop
     """Each estimate's group plus its re-crops (`recrops[i]`), fused as one object, with the estimate's
     own pose as one more ICP start: the confidence on all the group's views then chooses between the
     new hypotheses and the old pose, so a re-crop pass never trades a good pose for a worse one it
-    scores lower. An estimate without re-crops, or whose group yields no pose, stays as it was."""
+    scores lower. An estimate without re-crops, or whose group yields no pose, stays as it was. The fused
+    estimates keep their first-pass detections (indices into `dets`) and gain the re-crops' views."""
     todo = [i for i, e in enumerate(estimates) if recrops.get(i) and e.detections]
     if not todo:
         return list(estimates)
@@ -108,8 +109,8 @@ def refine(cams: list[dict], dets: list[dict], estimates: list[Estimate], recrop
     by_group = {tuple(e.detections): e for e in fused}
     out = list(estimates)
     for i, g in zip(todo, groups, strict=True):
-        if tuple(g["detections"]) in by_group:
-            out[i] = by_group[tuple(g["detections"])]
+        if tuple(g["detections"]) in by_group:  # the first pass's detections, not the fused list's
+            out[i] = replace(by_group[tuple(g["detections"])], detections=list(estimates[i].detections))
     return out
 
 

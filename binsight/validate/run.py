@@ -1,9 +1,8 @@
 """`binsight validate`: the whole pipeline on BOP test scenes, with the paper's baselines side by side.
 
-detector -> crops -> keypoint network (onnxruntime) -> rust_core association and fusion -> RANSAC ->
-filtered ICP -> confidence; then ours' second pass (binsight/pose/recrop.py): crops around each estimate in
-the views its group missed, fused again. Single-view, pose-level fusion and the oracle run on the same
-scenes and detections (the oracle on its own ground-truth detections).
+The Estimator (binsight/estimate/estimator.py) on each scene, then scoring against the ground truth:
+ours, single-view and pose-level fusion on the same detections, PPF on the fused depth, and the oracle
+on its own ground-truth detections.
 Writes REPORT/METHOD_DATASET-SPLIT.csv (ours' poses, BOP results), REPORT/summary.json, REPORT/objects.csv
 (each method's outcome and errors per evaluated object) and REPORT/index.html with its figures.
 """
@@ -12,118 +11,30 @@ from __future__ import annotations
 
 import json
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any
 
 import numpy as np
-import trimesh
 from tqdm import tqdm
 
-import rust_core
-from binsight.cad.model_points import eval_points
 from binsight.cad.rest import RESTS, principal_axes, rests
-from binsight.cad.twins import near_symmetry_twins
 from binsight.config.schema import Config
 from binsight.config.validate import ValidateConfig
+from binsight.estimate.estimator import Detections, Estimator
+from binsight.estimate.part import ObjectModel, load_object
 from binsight.evaluate.oracle import oracle_detections
-from binsight.evaluate.scoring import Judge, Tally, Truth, objects_csv, score_scene
+from binsight.evaluate.scoring import Judge, Tally, Truth, objects_csv, operating_point, score_scene
 from binsight.io import atomic
 from binsight.io import bop as bop_io
 from binsight.io.bop_scene import IDEAL_DEPTH_MISSING, TestScene, load_scene, scene_dirs
 from binsight.io.errors import BinsightError
-from binsight.pose.fusion import (
-    Estimate,
-    depth_refined,
-    fusion_params,
-    multi_view,
-    pose_fusion,
-    single_view,
-)
+from binsight.pose.fusion import Estimate, multi_view
 from binsight.pose.ppf import PpfModel, ppf_estimates, train_model, world_cloud
-from binsight.pose.recrop import Surface, recrop_boxes, refine, suppress_duplicates
+from binsight.pose.recrop import suppress_duplicates
 from binsight.report.report import ERROR_LABELS, LABELS
+from binsight.validate.camera_error import believed_views
 
 METHODS = ("single_view", "pose_fusion", "ppf", "ours", "oracle")
-
-
-@dataclass
-class ObjectModel:
-    obj_id: int
-    diameter: float
-    keypoints: np.ndarray
-    points: np.ndarray  # evenly spread over the surface, for ADD and the principal axes (binsight/cad/model_points.py)
-    index: rust_core.ModelIndex  # dense samples with normals, for ICP
-    symmetries: dict | None
-    error_type: str
-    mesh: trimesh.Trimesh
-
-
-def load_object(data: Path, obj_id: int, keypoints: np.ndarray | None, error_pref: str) -> ObjectModel:
-    info = bop_io.read_models_info(data / "models" / "models_info.json")
-    if obj_id not in info:
-        raise BinsightError(f"object {obj_id} not in models_info.json", file=data / "models" / "models_info.json")
-    ply = data / "models" / f"obj_{obj_id:06d}.ply"
-    if not ply.is_file():
-        raise BinsightError("model file missing", file=ply)
-    mesh = trimesh.load(ply, process=False)
-    if keypoints is None:
-        kp_path = data / "models" / f"obj_{obj_id:06d}_keypoints.json"
-        keypoints = np.asarray(json.loads(kp_path.read_text())["keypoints"])
-    pts, fi = trimesh.sample.sample_surface_even(mesh, 20_000, seed=0)
-    normals = mesh.face_normals[fi]
-    e = info[obj_id]
-    sym = None
-    if e["symmetries_discrete"] or e["symmetries_continuous"]:
-        sym = {
-            "symmetries_discrete": [m.reshape(-1).tolist() for m in e["symmetries_discrete"]],
-            "symmetries_continuous": [{"axis": s["axis"].tolist(), "offset": s["offset"].tolist()}
-                                      for s in e["symmetries_continuous"]],
-        }
-    error_type = error_pref if error_pref != "auto" else auto_error_type(e)
-    return ObjectModel(obj_id, e["diameter"], np.asarray(keypoints, float), eval_points(data, obj_id, mesh),
-                       rust_core.ModelIndex(pts, normals), sym, error_type, mesh)
-
-
-def auto_error_type(info: dict) -> str:
-    """ADD for a part without symmetry, ADD minimised over the group for discrete symmetries (ADI
-    forgives the gear upside down, its hub on the wrong face), ADI where a continuous symmetry makes
-    the group infinite."""
-    if info["symmetries_continuous"]:
-        return "adi"
-    return "add_sym" if info["symmetries_discrete"] else "add"
-
-
-def subsample(det: dict, max_pixels: int, rng: np.random.Generator) -> dict:
-    """A deterministic subset of a detection's voting pixels (all of each kept pixel's votes)."""
-    pix = np.asarray(det["pixels"])
-    uniq = np.unique(pix)
-    if len(uniq) <= max_pixels:
-        return det
-    keep = np.isin(pix, np.sort(rng.choice(uniq, max_pixels, replace=False)))
-    return {**det, **{k: np.asarray(det[k])[keep] for k in ("candidates", "kp_index", "pixels", "points")}}
-
-
-def network_detections(pred: dict, v: int, max_pixels: int, rng: np.random.Generator) -> list[dict]:
-    out = []
-    for d in pred["detections"]:
-        c = d["candidates"]
-        if len(c["kp"]) == 0:
-            continue
-        crop = d["crop"]
-        det = {
-            "view": v,
-            "score": float(d["score"]),
-            "box": d["box"],
-            "heatmaps": d["heatmaps"],
-            "crop": (crop["x0"], crop["y0"], crop["sx"], crop["sy"]),
-            "candidates": c["p"],
-            "kp_index": c["kp"],
-            "pixels": c["pixel"],
-            "points": c["src"],
-        }
-        out.append(subsample(det, max_pixels, rng))
-    return out
 
 
 @dataclass
@@ -140,10 +51,7 @@ class Context:
 
     vc: ValidateConfig
     obj: ObjectModel
-    predictor: Any  # binsight.infer.predictor.Predictor, or None for the oracle alone
-    params: rust_core.PoseParams
-    twins: np.ndarray | None  # the part's near-symmetry turns, ICP's extra starts
-    surface: Surface
+    est: Estimator  # its predictor is None for the oracle alone
     methods: list[str]
     axes: np.ndarray  # the part's principal axes, for how each part lies
     ppf: PpfModel | None = None  # the point-pair-feature baseline's trained model
@@ -196,16 +104,20 @@ def validate(cfg: Config, data: str | Path, run: str | Path | None, out: str | P
     totals = Totals({m: Tally() for m in ctx.methods})
     for sd in tqdm(dirs, desc=f"validate {split}", unit="scene"):
         scene = load_scene(sd, n_views, ideal_depth=vc.depth == "ideal")
-        got = estimate_scene(ctx, scene)
+        seen = replace(scene, views=believed_views(scene.views, vc.camera_error, scene.scene_id))
+        got = estimate_scene(ctx, scene, seen)
         t0 = time.time()
         outcomes = score_estimates(ctx, scene, got, totals)
         got.seconds["evaluation"] = time.time() - t0
         for k, sec in got.seconds.items():
             totals.stage[k] = totals.stage.get(k, 0.0) + sec
-        totals.rows += result_rows(scene, got, ctx.obj.obj_id)
+        totals.rows += result_rows(seen, got, ctx.obj.obj_id)
         totals.scenes.append(SceneOutcome(scene.scene_id, got.estimates, outcomes, got.seconds))
     summary = _summary(ctx, totals, split, len(dirs), n_views)
     if not oracle_only:
+        summary["thresholds"] = thresholds(summary["methods"]["ours"], vc, data, split, len(dirs))
+        if vc.write_thresholds:
+            write_thresholds(Path(run), summary["thresholds"])
         name = bop_io.dataset_name(data, vc.bop_dataset)
         summary["results_file"] = bop_io.results_filename(vc.bop_method, name, split)
         bop_io.write_results_csv(out / summary["results_file"], totals.rows)
@@ -219,27 +131,41 @@ def validate(cfg: Config, data: str | Path, run: str | Path | None, out: str | P
     return summary
 
 
+def thresholds(ours: dict, vc: ValidateConfig, data: Path, split: str, n_scenes: int) -> dict:
+    """Ours' accept and review thresholds on these scenes (precision >= validate.accept_precision and
+    review_precision); an unreachable target gives no accept (None) or review at min_confidence."""
+    accept = operating_point(ours.get("pr"), vc.accept_precision)
+    review = operating_point(ours.get("pr"), vc.review_precision)
+    return {"accept": accept["threshold"] if accept else None,
+            "review": review["threshold"] if review else vc.min_confidence,
+            "accept_precision": vc.accept_precision, "review_precision": vc.review_precision,
+            "at_accept": accept, "at_review": review,
+            "from": {"data": str(data.resolve()), "split": split, "scenes": n_scenes, "objects": ours["n_gt"]}}
+
+
+def write_thresholds(run: Path, th: dict) -> None:
+    """The thresholds into RUN/model_card.json, which `binsight estimate` reads."""
+    card_path = run / "model_card.json"
+    card = json.loads(card_path.read_text())
+    card["thresholds"] = th
+    atomic.write_json(card_path, card)
+
+
 def _context(vc: ValidateConfig, data: Path, run: str | Path | None, oracle_only: bool, baselines: bool,
              log) -> Context:
-    """The predictor (unless the oracle runs alone), the part and the fusion's parameters."""
-    predictor, keypoints, obj_id = None, None, 1
-    if not oracle_only:
-        from binsight.infer.predictor import Predictor
-
+    """The Estimator (without networks if the oracle runs alone), the part and the methods."""
+    if oracle_only:
+        obj = load_object(data, 1, None, vc.error)
+        est = Estimator(None, obj, vc, log)
+    else:
         if run is None:
             raise BinsightError("--run is required unless --oracle-only", field="--run")
-        predictor = Predictor(run, threads=vc.threads, det_threshold=vc.det_threshold)
-        obj_id = int(predictor.card["obj_id"])
-        keypoints = np.asarray(predictor.card["keypoints_mm"], float)
-    obj = load_object(data, obj_id, keypoints, vc.error)
-    twins = near_symmetry_twins(obj.mesh, obj.diameter, vc.fusion.twin_max_fraction)
-    if len(twins):
-        log(f"near-symmetry twins: {len(twins)} (180-degree turns within {vc.fusion.twin_max_fraction} x diameter)")
+        est = Estimator.from_run(run, vc, data, log)
+        obj = est.obj
     methods = [m for m in METHODS if (m == "ours" and not oracle_only) or m == "oracle"
                or (baselines and not oracle_only and m in ("single_view", "pose_fusion"))
                or (baselines and not oracle_only and m == "ppf" and vc.ppf.enabled)]
-    return Context(vc, obj, predictor, fusion_params(vc.fusion), twins if len(twins) else None,
-                   Surface.of(obj.mesh, vc.recrop.surface_points), methods, principal_axes(obj.points),
+    return Context(vc, obj, est, methods, principal_axes(obj.points),
                    train_model(obj.mesh, vc.ppf, obj.diameter) if "ppf" in methods else None)
 
 
@@ -252,60 +178,43 @@ def _scene_dirs(data: Path, split: str, vc: ValidateConfig) -> list[Path]:
     return dirs
 
 
-def estimate_scene(ctx: Context, scene: TestScene) -> SceneEstimates:
-    """Every method of the run on one scene, on the same detections."""
+def estimate_scene(ctx: Context, scene: TestScene, seen: TestScene | None = None) -> SceneEstimates:
+    """Every method of the run on one scene, on the same detections; the methods see `seen` (the scene
+    with the camera poses a robot would report), the oracle the scene itself."""
+    oracle_scene, scene = scene, seen or scene
     got = SceneEstimates()
-    dets: list[dict] = []
-    if ctx.predictor is not None:
-        dets = _network_estimates(ctx, scene, got)
+    est, vc = ctx.est, ctx.vc
+    dets = Detections()
+    if est.predictor is not None:
+        dets = est.detect(scene)
+        got.seconds["inference"] = dets.seconds
+        t0 = time.time()
+        got.estimates["ours"] = est.ours(scene, dets)
+        got.seconds["ours"] = time.time() - t0
+        V = len(scene.views)
+        for n in _views_curve(vc.views_curve, V):
+            got.ours_by_views[n] = got.estimates["ours"] if n == V else est.ours(scene, dets, n)
     if "single_view" in ctx.methods:
-        _baseline_estimates(ctx, scene, dets, got)
+        t0 = time.time()
+        got.single_view = est.single_view(scene, dets)
+        got.seconds["single_view"] = time.time() - t0
+        t0 = time.time()
+        got.estimates["pose_fusion"] = est.pose_fusion(scene, got.single_view)
+        got.seconds["pose_fusion"] = time.time() - t0 + got.seconds["single_view"]
     if ctx.ppf is not None:
         _ppf_estimates(ctx, scene, got)
     if "oracle" in ctx.methods:
         t0 = time.time()
-        vc, obj = ctx.vc, ctx.obj
+        obj = ctx.obj
         odets = []
-        for v in range(len(scene.views)):
-            odets += oracle_detections(scene, v, obj.keypoints, obj.obj_id, vc.oracle,
+        for v in range(len(oracle_scene.views)):
+            odets += oracle_detections(oracle_scene, v, obj.keypoints, obj.obj_id, vc.oracle,
                                        vc.fusion.max_pixels_per_detection, vc.fusion.seed)
-        got.estimates["oracle"] = _refined(
-            multi_view(scene.cameras(), odets, obj.keypoints, obj.index, obj.symmetries, ctx.params, ctx.twins), scene,
-            range(len(scene.views)), ctx)
+        got.estimates["oracle"] = est.refined(
+            multi_view(oracle_scene.cameras(), odets, obj.keypoints, obj.index, obj.symmetries, est.params, est.twins),
+            oracle_scene, range(len(oracle_scene.views)))
         got.seconds["oracle"] = time.time() - t0
     return got
-
-
-def _network_estimates(ctx: Context, scene: TestScene, got: SceneEstimates) -> list[dict]:
-    """The network on every view, then ours on all views and on the views curve's first n; returns the
-    detections for the baselines."""
-    vc, V = ctx.vc, len(scene.views)
-    rng = np.random.default_rng([vc.fusion.seed, scene.scene_id])
-    t0 = time.time()
-    dets: list[dict] = []
-    for v, view in enumerate(scene.views):
-        pred = ctx.predictor.predict(scene.rgb(v), scene.depth_mm(v), view.K, view.R_w2c, view.t_w2c)
-        dets += network_detections(pred, v, vc.fusion.max_pixels_per_detection, rng)
-    got.seconds["inference"] = time.time() - t0
-    t0 = time.time()
-    got.estimates["ours"] = _ours(ctx, scene, V, dets)
-    got.seconds["ours"] = time.time() - t0
-    for n in _views_curve(vc.views_curve, V):
-        got.ours_by_views[n] = got.estimates["ours"] if n == V else _ours(ctx, scene, n, dets)
-    return dets
-
-
-def _baseline_estimates(ctx: Context, scene: TestScene, dets: list[dict], got: SceneEstimates) -> None:
-    """Single-view (each view alone) and pose-level fusion of the single-view poses."""
-    obj, vc, V = ctx.obj, ctx.vc, len(scene.views)
-    t0 = time.time()
-    per_view = single_view(scene.cameras(), dets, obj.keypoints, obj.index, obj.symmetries, ctx.params, ctx.twins)
-    got.single_view = {v: _refined(e, scene, [v], ctx) for v, e in per_view.items()}
-    got.seconds["single_view"] = time.time() - t0
-    t0 = time.time()
-    got.estimates["pose_fusion"] = _refined(
-        pose_fusion(got.single_view, obj.diameter, vc.pose_fusion_radius_fraction), scene, range(V), ctx)
-    got.seconds["pose_fusion"] = time.time() - t0 + got.seconds["single_view"]
 
 
 def _ppf_estimates(ctx: Context, scene: TestScene, got: SceneEstimates) -> None:
@@ -317,7 +226,7 @@ def _ppf_estimates(ctx: Context, scene: TestScene, got: SceneEstimates) -> None:
     # Normals face the cameras: their mean centre is the viewpoint.
     eye = np.mean([-np.asarray(v.R_w2c).T @ np.asarray(v.t_w2c).reshape(3) for v in scene.views], axis=0)
     est = suppress_duplicates(ppf_estimates(ctx.ppf, cloud, eye, pc, V), 0.1 * ctx.obj.diameter)
-    got.estimates["ppf"] = _refined(est, scene, range(V), ctx)
+    got.estimates["ppf"] = ctx.est.refined(est, scene, range(V))
     got.seconds["ppf"] = time.time() - t0
 
 
@@ -367,51 +276,12 @@ def _summary(ctx: Context, totals: Totals, split: str, n_scenes: int, n_views: i
         "views": n_views or "all",
         "depth": vc.depth,
         "depth_refine": vc.depth_refine.enabled,
+        "camera_error": vc.camera_error.model_dump() if vc.camera_error.active else None,
         "evaluated_objects": totals.n_objects,
         "methods": {m: totals.tallies[m].summary() for m in ctx.methods},
         "views_curve": {str(n): t.summary()["correct_detection_rate"] for n, t in sorted(totals.curve.items())},
         "seconds": totals.stage,
     }
-
-
-def _ours(ctx: Context, scene: TestScene, n: int, dets: list[dict]) -> list[Estimate]:
-    """Ours on the scene's first n views: keypoint-level fusion, then (if enabled) the re-crop pass and
-    the depth refinement."""
-    obj = ctx.obj
-    cams = scene.cameras()[:n]
-    sub = [d for d in dets if d["view"] < n]
-    est = multi_view(cams, sub, obj.keypoints, obj.index, obj.symmetries, ctx.params, ctx.twins)
-    if ctx.vc.recrop.enabled and est:
-        est = _recropped(ctx, scene, n, cams, sub, est)
-    return _refined(est, scene, range(n), ctx)
-
-
-def _refined(est: list[Estimate], scene: TestScene, views, ctx: Context) -> list[Estimate]:
-    """The methods' last step: depth refinement on the views the method used."""
-    dr, obj = ctx.vc.depth_refine, ctx.obj
-    views = list(views)
-    grays = [scene.gray(v) for v in views] if dr.enabled and dr.edge_weight > 0 and est else None
-    return depth_refined(est, [scene.cameras()[v] for v in views], [scene.depth_mm(v) for v in views], grays,
-                         obj.mesh.vertices, obj.mesh.faces, dr, obj.diameter)
-
-
-def _recropped(ctx: Context, scene: TestScene, n: int, cams: list[dict], sub: list[dict],
-               est: list[Estimate]) -> list[Estimate]:
-    """The second pass: re-crops where the group has no detection, fused again; duplicates dropped."""
-    rc, vc, obj = ctx.vc.recrop, ctx.vc, ctx.obj
-    boxes = recrop_boxes(est, scene.views[:n], scene.depth_mm, ctx.surface, rc, obj.diameter)
-    rng = np.random.default_rng([vc.fusion.seed, scene.scene_id, n])
-    recrops: dict[int, list[dict]] = {}
-    for v, owned in sorted(boxes.items()):
-        view = scene.views[v]
-        pred = ctx.predictor.predict(scene.rgb(v), scene.depth_mm(v), view.K, view.R_w2c, view.t_w2c,
-                                     boxes=np.array([b for _, b in owned]))
-        # network_detections drops crops that cast no votes, so the estimate travels with each crop.
-        for (i, _), d in zip(owned, pred["detections"], strict=True):
-            for nd in network_detections({"detections": [d]}, v, vc.fusion.max_pixels_per_detection, rng):
-                recrops.setdefault(i, []).append(nd)
-    est = refine(cams, sub, est, recrops, obj.keypoints, obj.index, obj.symmetries, ctx.params, ctx.twins)
-    return suppress_duplicates(est, rc.duplicate_radius_fraction * obj.diameter)
 
 
 def _confident(est: list[Estimate], min_conf: float) -> list[Estimate]:
@@ -433,7 +303,21 @@ def format_table(summary: dict) -> str:
     ap = f"{'AP':<13}" + "".join(f"{summary['methods'][m]['average_precision']:>20.3f}" for m in ms)
     error = ERROR_LABELS.get(summary["error"], summary["error"])
     return (f"correct-detection rate (< {error} 0.1 d), {summary['evaluated_objects']} objects "
-            f"in {summary['scenes']} scenes\n{head}\n{line}\n{err_line}\n{ap}{rest_table(summary, ms)}")
+            f"in {summary['scenes']} scenes\n{head}\n{line}\n{err_line}\n{ap}{rest_table(summary, ms)}"
+            f"{threshold_line(summary.get('thresholds'))}")
+
+
+def threshold_line(th: dict | None) -> str:
+    """Where ours' accept and review classes begin, and what they kept on these scenes."""
+    if not th:
+        return ""
+    def part(name: str) -> str:
+        at = th[f"at_{name}"]
+        if at is None:
+            return f"{name}: precision {th[f'{name}_precision']:.2f} not reached"
+        return (f"{name} at confidence >= {at['threshold']:.3g} (precision {at['precision']:.3f}, "
+                f"recall {at['recall']:.3f})")
+    return "\nours' thresholds: " + "; ".join(part(n) for n in ("accept", "review"))
 
 
 def rest_table(summary: dict, ms: list[str]) -> str:
