@@ -73,6 +73,8 @@ def test_bop_params_prints_the_dataset_params_entry_of_a_dataset(tmp_path, capsy
 
     data = make_dataset(tmp_path / "bins", n_scenes=2, n_views=2, size=(160, 128), split="test")
     assert main(["bop-params", str(data)]) == 0
+    assert main(["bop-params", "--data", str(data)]) == 0  # the dataset as every reading command takes it
+    assert main(["bop-params", "--data", str(data), str(tmp_path)]) == 2
     out = capsys.readouterr().out
     assert '"bins": [1],  # obj_ids' in out and 'elif dataset_name == "bins":' in out
     assert '{"train": [], "test": [0, 1]}[split]' in out and 'p["im_size"] = (160, 128)' in out

@@ -228,3 +228,17 @@ def test_a_split_is_not_extended_with_scenes_of_another_seed(tmp_path):
         generate(load_config(TINY), out, "test")
     assert "seed 5" in str(e.value) and "generate.seed" in str(e.value) and "dataset_info.json" in str(e.value)
     assert not (out / "test").exists()  # nothing written
+
+
+def test_generate_exits_3_when_some_scenes_failed_and_0_when_all_were_written(tmp_path, monkeypatch):
+    import binsight.render.generate as gen
+    from binsight.cli.main import main
+
+    def fake(status):
+        return lambda cfg, out, split, preview=False: [gen.SceneReport(0, "done", 1, {}, 1.0),
+                                                        gen.SceneReport(1, status, 3, {}, 1.0)]
+
+    monkeypatch.setattr(gen, "generate", fake("failed"))
+    assert main(["generate", "--out", str(tmp_path / "d"), "--scenes", "2"]) == 3
+    monkeypatch.setattr(gen, "generate", fake("skipped"))
+    assert main(["generate", "--out", str(tmp_path / "d"), "--scenes", "2"]) == 0

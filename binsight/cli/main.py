@@ -39,12 +39,24 @@ def cmd_cad(args: argparse.Namespace) -> int:
     return 0
 
 
+EXIT_PARTIAL = 3  # some of the work failed (e.g. scenes after their retries); the rest is done
+
+
+def _dataset(args: argparse.Namespace) -> str:
+    """The dataset a command reads: --data DIR, or DIR given as the positional argument."""
+    if args.data and args.dataset and args.data != args.dataset:
+        raise BinsightError(f"two datasets given: --data {args.data} and {args.dataset}", field="--data")
+    if not (args.data or args.dataset):
+        raise BinsightError("no dataset given", field="--data")
+    return args.data or args.dataset
+
+
 def cmd_check(args: argparse.Namespace) -> int:
     from binsight.config.schema import load_config
     from binsight.io.check import check_dataset
 
     load_config(args.config, args.sets)
-    s = check_dataset(args.dataset)
+    s = check_dataset(_dataset(args))
     splits = ", ".join(f"{k}: {v} scenes" for k, v in s.scenes.items()) or "no scenes"
     print(f"ok: objects {s.models}; {splits}; {s.images} images, {s.instances} annotated instances")
     return 0
@@ -62,7 +74,7 @@ def cmd_generate(args: argparse.Namespace) -> int:
     cfg = load_config(args.config, sets)
     fix_mmap_threshold()  # memory stays flat over long runs (binsight/render/heap.py)
     reports = generate(cfg, args.out, args.split, preview=args.preview)
-    return 0 if all(r.status != "failed" for r in reports) else 1
+    return 0 if all(r.status != "failed" for r in reports) else EXIT_PARTIAL
 
 
 def cmd_validate(args: argparse.Namespace) -> int:
@@ -92,8 +104,9 @@ def cmd_bop_params(args: argparse.Namespace) -> int:
     from binsight.io.bop_params import dataset_params_entry
 
     load_config(args.config, args.sets)
-    name = dataset_name(args.dataset, args.name, field="--name")
-    print(dataset_params_entry(args.dataset, name), end="")
+    data = _dataset(args)
+    name = dataset_name(data, args.name, field="--name")
+    print(dataset_params_entry(data, name), end="")
     return 0
 
 
@@ -228,7 +241,8 @@ def build_parser() -> argparse.ArgumentParser:
         description="Object ids, symmetric ids, scene ids per split, image size and the test split's "
         "camera-object distances, as lines to paste into bop_toolkit_lib/dataset_params.py.",
     )
-    b.add_argument("dataset", metavar="DIR")
+    b.add_argument("dataset", metavar="DIR", nargs="?", help="the dataset (or --data DIR)")
+    b.add_argument("--data", metavar="DIR", help="the dataset")
     b.add_argument("--name", help="the dataset's name in bop_toolkit (letters, digits; default: the folder's)")
     _common(b)
     b.set_defaults(func=cmd_bop_params)
@@ -249,7 +263,8 @@ def build_parser() -> argparse.ArgumentParser:
         help="validate a BOP dataset folder: its files readable and consistent with each other",
         description="Read every JSON file, depth map and mask of a dataset and check that they agree.",
     )
-    k.add_argument("dataset", metavar="DIR")
+    k.add_argument("dataset", metavar="DIR", nargs="?", help="the dataset (or --data DIR)")
+    k.add_argument("--data", metavar="DIR", help="the dataset")
     _common(k)
     k.set_defaults(func=cmd_check)
 

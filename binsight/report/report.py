@@ -90,29 +90,61 @@ def time_figure(summary: dict, out: Path) -> str:
     return _save(fig, out / "time_per_stage.png")
 
 
-def contact_sheet(scene_dir: Path, n_views: int, estimates, outcomes, obj, path: Path) -> str:
+def contact_sheet(scene_dir: Path, n_views: int, estimates, outcomes, obj, path: Path,
+                  threshold: float | None = None) -> tuple[str, list[str], dict[str, int]]:
+    """A scene's views with every estimate's outline: coloured by outcome at or above `threshold`
+    (the run's accept confidence), faint below it, grey for parts outside the evaluated set. Writes the
+    sheet and each view at full size beside it; returns their names and the count of each kind."""
     scene = load_scene(scene_dir, n_views)
-    tiles = []
     verts, faces = np.asarray(obj.mesh.vertices), np.asarray(obj.mesh.faces)
+    kinds = [k if k == "ignored" or threshold is None or e.confidence >= threshold else "below"
+             for e, k in zip(estimates, outcomes, strict=True)]
+    tiles, views = [], []
     for v, view in enumerate(scene.views):
         img = cv2.cvtColor(scene.rgb(v), cv2.COLOR_RGB2BGR)
-        for e, kind in zip(estimates, outcomes, strict=True):
-            R = view.R_w2c @ e.R
-            t = view.R_w2c @ e.t + view.t_w2c
-            ras = rust_core.rasterize([(verts @ R.T + t, faces)], view.K, scene.width, scene.height)
-            m = (ras["index"] >= 0).astype(np.uint8)
-            contours, _ = cv2.findContours(m, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
-            r, g, b = COLOURS[kind]
-            cv2.drawContours(img, contours, -1, (b, g, r), 2)
+        faint = img.copy()
+        # The faint ones first and blended, so the decided ones read on top.
+        for pass_faint in (True, False):
+            for e, kind in zip(estimates, kinds, strict=True):
+                if (kind == "below") != pass_faint:
+                    continue
+                R, t = view.R_w2c @ e.R, view.R_w2c @ e.t + view.t_w2c
+                ras = rust_core.rasterize([(verts @ R.T + t, faces)], view.K, scene.width, scene.height)
+                m = (ras["index"] >= 0).astype(np.uint8)
+                contours, _ = cv2.findContours(m, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+                r, g, b = COLOURS["red" if kind == "below" else kind]
+                cv2.drawContours(faint if pass_faint else img, contours, -1, (b, g, r), 1 if pass_faint else 2)
+            if pass_faint:
+                img = cv2.addWeighted(faint, 0.35, img, 0.65, 0)
+        full = path.with_name(f"{path.stem}_view{view.im_id:02d}.png")
+        _write_png(full, img)
+        views.append(full.name)
         scale = 320 / img.shape[1]
         tiles.append(cv2.resize(img, (320, round(img.shape[0] * scale)), interpolation=cv2.INTER_AREA))
     cols = 4
     rows = [np.hstack(tiles[i : i + cols] + [np.zeros_like(tiles[0])] * (cols - len(tiles[i : i + cols])))
             for i in range(0, len(tiles), cols)]
-    ok, buf = cv2.imencode(".png", np.vstack(rows))
+    _write_png(path, np.vstack(rows))
+    return path.name, views, {k: kinds.count(k) for k in ("green", "yellow", "red", "below", "ignored")}
+
+
+def _write_png(path: Path, img: np.ndarray) -> None:
+    ok, buf = cv2.imencode(".png", img)
     if ok:
         atomic.write_bytes(path, buf.tobytes())
-    return path.name
+
+
+def sheet_legend(threshold: float | None) -> str:
+    below = ("" if threshold is None else f"; faint: below the accept confidence {threshold:.3g} (what a cell would "
+             "reject)")
+    return ("green: correct; yellow: within the coarse threshold; red: wrong; grey: a part outside the evaluated "
+            f"set (hidden under others in most views){below}. Click a view for it at full size.")
+
+
+def sheet_html(sheet: str, views: list[str], counts: dict[str, int]) -> str:
+    legend = ", ".join(f"{n} {k}" for k, n in counts.items() if n)
+    links = " ".join(f'<a href="{v}">view {i}</a>' for i, v in enumerate(views))
+    return f'<p>{sheet}: {legend or "no estimates"}<br><a href="{views[0]}"><img src="{sheet}"></a><br>{links}</p>'
 
 
 def write_report(out: Path, summary: dict, tallies, scenes, data: Path, split: str, n_views: int, obj,
@@ -123,10 +155,13 @@ def write_report(out: Path, summary: dict, tallies, scenes, data: Path, split: s
         figs.insert(2, vf)
     sheets = []
     method = "ours" if scenes and "ours" in scenes[0].estimates else "oracle"
+    th = summary.get("thresholds") or {}
+    threshold = th.get("accept") if th.get("accept") is not None else th.get("review")
     for sc in scenes[:n_sheets]:
         name = f"scene_{sc.scene_id:06d}_{method}.png"
         sheets.append(contact_sheet(data / split / f"{sc.scene_id:06d}", n_views, sc.estimates.get(method, []),
-                                    sc.outcomes.get(method, []), obj, out / name))
+                                    sc.outcomes.get(method, []), obj, out / name,
+                                    threshold if method == "ours" else None))
     ms = list(summary["methods"])
 
     def cell(m, f):
@@ -179,7 +214,8 @@ method: <a href="objects.csv">objects.csv</a>.</p>
 {rest_html}
 {''.join(f'<p><img src="{f}"></p>' for f in figs)}
 <h2>Scenes ({method}; outline colour = outcome)</h2>
-{''.join(f'<p>{s}<br><img src="{s}"></p>' for s in sheets)}
+<p>{sheet_legend(threshold if method == "ours" else None)}</p>
+{''.join(sheet_html(*s) for s in sheets)}
 </body></html>"""
     path = out / "index.html"
     atomic.write_text(path, body)
