@@ -138,6 +138,7 @@ def _scene(tmp_path, rng, size=(16, 12)):
     bop_io.write_scene_gt(sc / "scene_gt.json", gt)
     w, h = size
     for im_id in cams:
+        bop_io.write_rgb(bop_io.rgb_path(sc, im_id, ".png"), np.zeros((h, w, 3), np.uint8))
         bop_io.write_depth_png(bop_io.depth_path(sc, im_id), np.full((h, w), 700.0), 0.1)
         bop_io.write_exr(bop_io.depth_gt_path(sc, im_id), np.full((h, w), 700.0, np.float32))
         for i in range(len(gt[im_id])):

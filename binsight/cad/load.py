@@ -32,6 +32,15 @@ def load_mesh(path: str | Path, max_faces: int) -> trimesh.Trimesh:
     return mesh
 
 
+def read_model(path: str | Path) -> trimesh.Trimesh:
+    """A dataset's model PLY (models/ or models_eval/), refused with the file named unless it is a usable
+    triangle mesh (a cut file, faces past the vertices, NaN)."""
+    path = Path(path)
+    if not path.is_file():
+        raise BinsightError("model file missing", file=path)
+    return load_mesh(path, max_faces=1 << 31)
+
+
 def check_mesh(mesh: trimesh.Trimesh, path: str | Path, max_faces: int) -> None:
     v = np.asarray(mesh.vertices)
     f = np.asarray(mesh.faces)

@@ -28,7 +28,7 @@ def eval_points(root: Path, obj_id: int, mesh: trimesh.Trimesh) -> np.ndarray:
         try:
             verts = np.asarray(trimesh.load(ply, process=False).vertices, float)
         except Exception as e:  # trimesh raises many types for a bad file
-            raise BinsightError(f"cannot read the evaluation model: {e}", file=ply) from e
+            raise BinsightError(f"cannot read the evaluation model: {type(e).__name__}: {e}", file=ply) from None
         if len(verts) == 0 or not np.isfinite(verts).all():
             raise BinsightError("evaluation model has no finite vertices", file=ply, field="vertices")
         return verts

@@ -513,7 +513,9 @@ def load_config(path: str | Path | None = None, sets: list[str] | None = None) -
         if not p.is_file():
             raise BinsightError("config file not found", file=p)
         try:
-            loaded = yaml.safe_load(p.read_text())
+            loaded = yaml.safe_load(p.read_text(encoding="utf-8"))
+        except UnicodeDecodeError as e:
+            raise BinsightError(f"not UTF-8 text: byte at offset {e.start}", file=p) from None
         except yaml.YAMLError as e:
             raise BinsightError(f"not valid YAML: {e}", file=p) from e
         if loaded is None:

@@ -3,7 +3,6 @@ the evaluation points, read from a dataset's models/ (BOP models_info.json and o
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -11,6 +10,7 @@ import numpy as np
 import trimesh
 
 import rust_core
+from binsight.cad.load import read_model
 from binsight.cad.model_points import eval_points
 from binsight.io import bop as bop_io
 from binsight.io.errors import BinsightError
@@ -35,13 +35,10 @@ def load_object(data: Path, obj_id: int, keypoints: np.ndarray | None, error_pre
     info = bop_io.read_models_info(data / "models" / "models_info.json")
     if obj_id not in info:
         raise BinsightError(f"object {obj_id} not in models_info.json", file=data / "models" / "models_info.json")
-    ply = data / "models" / f"obj_{obj_id:06d}.ply"
-    if not ply.is_file():
-        raise BinsightError("model file missing", file=ply)
-    mesh = trimesh.load(ply, process=False)
+    mesh = read_model(data / "models" / f"obj_{obj_id:06d}.ply")
     if keypoints is None:
         kp_path = data / "models" / f"obj_{obj_id:06d}_keypoints.json"
-        keypoints = np.asarray(json.loads(kp_path.read_text())["keypoints"])
+        keypoints = np.asarray(bop_io.read_json(kp_path)["keypoints"])
     pts, fi = trimesh.sample.sample_surface_even(mesh, 20_000, seed=0)
     normals = mesh.face_normals[fi]
     e = info[obj_id]

@@ -39,6 +39,7 @@ from typing import Any
 import numpy as np
 
 from binsight.infer.export import CARD_KEY, ROLE_KEY
+from binsight.io.bop import read_utf8
 from binsight.io.errors import BinsightError
 from binsight.train.crops import CropMap, box_centre_side, make_input, warp
 from binsight.train.dataset import letterbox
@@ -53,7 +54,7 @@ def read_card(run: Path) -> dict[str, Any]:
     if not path.is_file():
         raise BinsightError("model card not found (run `binsight export --run RUN`)", file=path)
     try:
-        card = json.loads(path.read_text())
+        card = json.loads(read_utf8(path))
         _ = card["n_keypoints"], card["keypoint_net"]["outputs"], card["detector"]["outputs"]
     except (json.JSONDecodeError, KeyError, TypeError) as e:
         raise BinsightError(f"not a binsight model card: {e}", file=path) from None

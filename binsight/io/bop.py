@@ -46,11 +46,19 @@ def mask_path(scene_dir: Path, im_id: int, gt_idx: int, visib: bool) -> Path:
 
 
 # --- checked JSON -------------------------------------------------------------------------------
+def read_utf8(path: Path) -> str:
+    """A text file's content; refused, naming the first bad byte, unless it is UTF-8."""
+    try:
+        return path.read_text(encoding="utf-8")
+    except UnicodeDecodeError as e:
+        raise BinsightError(f"not UTF-8 text: byte 0x{e.object[e.start]:02x} at offset {e.start}", file=path) from None
+
+
 def read_json(path: str | Path) -> Any:
     path = Path(path)
     if not path.is_file():
         raise BinsightError("file not found", file=path)
-    text = path.read_text()
+    text = read_utf8(path)
     try:
         return json.loads(text)
     except json.JSONDecodeError as e:
@@ -320,7 +328,7 @@ def read_results_csv(path: str | Path) -> list[dict[str, Any]]:
     path = Path(path)
     if not path.is_file():
         raise BinsightError("file not found", file=path)
-    lines = path.read_text().splitlines()
+    lines = read_utf8(path).splitlines()
     if not lines or lines[0].strip() != RESULTS_HEADER:
         got = lines[0].strip() if lines else "(empty file)"
         raise BinsightError(f"expected header '{RESULTS_HEADER}', got '{got}'", file=path, field="header")

@@ -1,8 +1,7 @@
-"""Validation of a whole BOP dataset folder: every JSON file, depth map and mask read, their sizes compared."""
+"""Validation of a whole BOP dataset folder: every JSON file, image, depth map and mask read, their sizes compared."""
 
 from __future__ import annotations
 
-import json
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -33,7 +32,7 @@ class SceneSummary:
 
 def _raw_info(path: Path) -> dict[int, Any]:
     bop_io.read_models_info(path)  # refuses a malformed one, naming the field
-    return {int(k): v for k, v in json.loads(path.read_text()).items()}
+    return {int(k): v for k, v in bop_io.read_json(path).items()}
 
 
 def check_eval_models(root: Path, obj_ids: list[int]) -> None:
@@ -63,8 +62,10 @@ def _gt_info_agrees(sc: Path, gt: dict[int, list[dict[str, Any]]]) -> None:
 
 def _scene_images(sc: Path, cams: dict[int, dict[str, Any]],
                   gt: dict[int, list[dict[str, Any]]]) -> Iterator[tuple[Path, np.ndarray]]:
-    """(path, image) of every depth map, ideal depth map and mask of the scene."""
+    """(path, image) of every RGB image (PNG or JPEG), depth map, ideal depth map and mask of the scene."""
     for im_id, cam in cams.items():
+        rgb = bop_io.rgb_path(sc, im_id)
+        yield rgb, bop_io.read_rgb(rgb)
         yield bop_io.depth_path(sc, im_id), bop_io.read_depth_png(bop_io.depth_path(sc, im_id), cam["depth_scale"])
         exr = bop_io.depth_gt_path(sc, im_id)
         if exr.exists():
@@ -93,7 +94,7 @@ def check_scene(sc: Path) -> SceneSummary:
             first = (w, h, path)
         elif (w, h) != first[:2]:
             raise BinsightError(f"{w}x{h}, but {first[2]} is {first[0]}x{first[1]}", file=path, field="size")
-    assert first is not None  # every image has a depth map
+    assert first is not None  # every image has an RGB image
     return SceneSummary(sorted(cams), sum(len(v) for v in gt.values()), first[0], first[1])
 
 

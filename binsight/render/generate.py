@@ -21,10 +21,10 @@ from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 
 import numpy as np
-import trimesh
 from tqdm import tqdm
 
 from binsight.cad.intake import intake, write_models
+from binsight.cad.load import read_model
 from binsight.config.schema import Config, GenerateConfig, config_to_dict
 from binsight.io import atomic
 from binsight.io import bop as bop_io
@@ -78,7 +78,7 @@ def load_models(out: Path, obj_ids) -> dict[int, Model]:
     info = bop_io.read_models_info(out / "models" / "models_info.json")
     models = {}
     for oid in obj_ids:
-        m = trimesh.load(out / "models" / f"obj_{oid:06d}.ply", process=False)
+        m = read_model(out / "models" / f"obj_{oid:06d}.ply")
         models[oid] = Model(oid, np.asarray(m.vertices), np.asarray(m.faces), info[oid]["diameter"])
     return models
 

@@ -264,11 +264,10 @@ def on_edge(root: Path, obj: ObjectInfo, instances: list[Instance]) -> np.ndarra
             file=root / TRAIN_SPLIT / f"{missing.scene_id:06d}" / "scene_camera.json",
             field=str(missing.im_id),
         )
-    import trimesh
-
+    from binsight.cad.load import read_model
     from binsight.cad.model_points import eval_points
 
-    axes = principal_axes(eval_points(root, obj.obj_id, trimesh.load(ply, process=False)))
+    axes = principal_axes(eval_points(root, obj.obj_id, read_model(ply)))
     if not instances:
         return np.zeros(0, bool)
     R_m2w = np.array([np.asarray(i.R_w2c).T @ np.asarray(i.R) for i in instances])
