@@ -137,3 +137,53 @@ def test_estimate_refuses_a_missing_camera_pose_a_depth_of_another_size_and_anot
     shutil.copy(out / "data" / "test" / "000000" / "depth" / "000001.png", depth)
     e = _estimate("--run", str(run), "--scene", str(scene), "--out", str(tmp_path / "est"), "--data", str(other))
     assert e.returncode == 2 and "trained for another part" in e.stderr and "models_info.json" in e.stderr
+
+
+def _without_camera_poses(src: Path, dest: Path, jpeg: bool = False) -> Path:
+    """A copy of a dataset as BOP allows and BlenderProc or a public dataset may write it: no
+    cam_R_w2c/cam_t_w2c, optionally JPEG RGB and a scene_gt_coco.json beside the BOP files."""
+    import cv2
+
+    shutil.copytree(src, dest, ignore=shutil.ignore_patterns("train_pbr"))
+    for cams_path in dest.glob("test/*/scene_camera.json"):
+        cams = json.loads(cams_path.read_text())
+        for c in cams.values():
+            del c["cam_R_w2c"], c["cam_t_w2c"]
+        cams_path.write_text(json.dumps(cams))
+        (cams_path.parent / "scene_gt_coco.json").write_text('{"images": [], "annotations": [], "categories": []}')
+        if jpeg:
+            for png in (cams_path.parent / "rgb").glob("*.png"):
+                cv2.imwrite(str(png.with_suffix(".jpg")), cv2.imread(str(png)), [cv2.IMWRITE_JPEG_QUALITY, 95])
+                png.unlink()
+    return dest
+
+
+def test_a_dataset_without_camera_poses_is_validated_single_view_alone_with_the_same_figures(fitted, tmp_path):
+    out, r = fitted
+    assert r.returncode == 0, r.stderr[-3000:]
+    run, cfg = out / "run_ft1", str(REPO / "configs" / "ci_e2e.yaml")
+    data = _without_camera_poses(out / "data", tmp_path / "bop")
+    v = subprocess.run([sys.executable, "-m", "binsight.cli.main", "validate", "--config", cfg, "--data", str(data),
+                        "--run", str(run), "--out", str(tmp_path / "r"), "--set", "validate.write_thresholds=false"],
+                       capture_output=True, text=True, timeout=900)
+    assert v.returncode == 0, v.stderr[-3000:]
+    assert "only single-view runs" in v.stdout
+    got = json.loads((tmp_path / "r" / "summary.json").read_text())
+    posed = json.loads((out / "report" / "summary.json").read_text())
+    assert list(got["methods"]) == ["single_view"]
+    a, b = got["methods"]["single_view"], posed["methods"]["single_view"]
+    # Each view alone in its own camera frame finds what it found in the shared world frame.
+    assert a["n_gt"] == b["n_gt"] and abs(a["correct_detection_rate"] - b["correct_detection_rate"]) * a["n_gt"] <= 1
+    rows = bop_io.read_results_csv(tmp_path / "r" / got["results_file"])
+    assert len(rows) >= a["n_estimates"]  # each single-view estimate on its own image (ignored ones too)
+    jpeg = _without_camera_poses(out / "data", tmp_path / "bp", jpeg=True)
+    c = subprocess.run([sys.executable, "-m", "binsight.cli.main", "check", "--data", str(jpeg)],
+                       capture_output=True, text=True, timeout=300)
+    assert c.returncode == 0 and "without cam_R_w2c" in c.stdout, c.stderr
+    j = subprocess.run([sys.executable, "-m", "binsight.cli.main", "validate", "--config", cfg, "--data", str(jpeg),
+                        "--run", str(run), "--out", str(tmp_path / "j"), "--set", "validate.write_thresholds=false"],
+                       capture_output=True, text=True, timeout=900)
+    assert j.returncode == 0, j.stderr[-3000:]
+    o = subprocess.run([sys.executable, "-m", "binsight.cli.main", "validate", "--config", cfg, "--data", str(jpeg),
+                        "--oracle-only", "--out", str(tmp_path / "o")], capture_output=True, text=True, timeout=300)
+    assert o.returncode == 2 and "needs cam_R_w2c" in o.stderr and "Traceback" not in o.stderr

@@ -26,7 +26,7 @@ def estimate_scene_folder(cfg: Config, run: Path, scene: Path, out: Path, data: 
         raise BinsightError("not a BOP scene folder (no scene_camera.json)", file=scene / "scene_camera.json")
     data = scene.resolve().parents[1] if data is None else data
     vc = cfg.validation
-    capture = load_capture(scene, vc.views)
+    capture = load_capture(scene, vc.views, require_pose=method != "single_view")
     estimator = Estimator.from_run(run, vc, data, log)
     t0 = time.time()
     poses = estimator.estimate(capture, method)  # type: ignore[arg-type]
@@ -40,7 +40,8 @@ def estimate_scene_folder(cfg: Config, run: Path, scene: Path, out: Path, data: 
              "R": view.R_w2c @ p.R_m2w, "t": view.R_w2c @ p.t_m2w + view.t_w2c,
              "time": seconds / len(capture.views)} for p in poses for view in capture.views]
     doc = {"scene": str(scene.resolve()), "run": str(Path(run).resolve()), "method": method,
-           "frame": "world (scene_camera.json's cam_R_w2c/cam_t_w2c); model -> world, mm",
+           "frame": "world (scene_camera.json's cam_R_w2c/cam_t_w2c); model -> world, mm" if capture.posed else
+           "the camera frame of each estimate's one view (scene_camera.json gives no cam_R_w2c); model -> camera, mm",
            "thresholds": {"accept": estimator.thresholds.accept, "review": estimator.thresholds.review},
            "seconds": seconds, "counts": {d: sum(p.decision == d for p in poses) for d in DECISIONS},
            "estimates": [p.to_json() for p in poses]}

@@ -59,6 +59,8 @@ def cmd_check(args: argparse.Namespace) -> int:
     s = check_dataset(_dataset(args))
     splits = ", ".join(f"{k}: {v} scenes" for k, v in s.scenes.items()) or "no scenes"
     print(f"ok: objects {s.models}; {splits}; {s.images} images, {s.instances} annotated instances")
+    if s.unposed:
+        print(f"{s.unposed} images without cam_R_w2c/cam_t_w2c: only single-view methods can use their scenes")
     return 0
 
 

@@ -146,6 +146,10 @@ class Estimator:
 
     def estimate(self, capture: Capture, method: Method = "ours") -> list[PoseEstimate]:
         """The part's instances seen in `capture`, most confident first."""
+        if method != "single_view" and not capture.posed:
+            im_id = next(v.im_id for v in capture.views if not v.posed)
+            raise BinsightError(f"{method} fuses views and needs every view's camera pose; image {im_id} has none "
+                                "(single_view runs without)", field="method")
         dets = self.detect(capture)
         if method == "ours":
             est = self.ours(capture, dets)

@@ -21,6 +21,9 @@ class View:
     R_w2c: np.ndarray
     t_w2c: np.ndarray
     depth_scale: float
+    # False where scene_camera.json gives no cam_R_w2c/cam_t_w2c (optional in BOP): the view's pose is
+    # then the identity, its world its own camera frame, and only single-view methods can use it.
+    posed: bool = True
 
     def camera(self, width: int, height: int) -> dict:
         return {"cam_K": self.K, "cam_R_w2c": self.R_w2c, "cam_t_w2c": self.t_w2c, "width": width, "height": height}
@@ -79,6 +82,11 @@ class Capture:
     def cameras(self) -> list[dict]:
         return [v.camera(self.width, self.height) for v in self.views]
 
+    @property
+    def posed(self) -> bool:
+        """Whether every view has its camera pose (a world frame shared by the views)."""
+        return all(v.posed for v in self.views)
+
     def _folder(self) -> Path:
         if self.dir is None:
             raise BinsightError("a capture held in memory has no files to read")
@@ -107,6 +115,14 @@ class TestScene(Capture):
     t_m2w: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))  # (G, 3)
     visib: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))  # (V, G) visib_fract per chosen view
     px_visib: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))  # (V, G)
+    R_m2c: np.ndarray = field(default_factory=lambda: np.zeros((0, 0, 3, 3)))  # (V, G, 3, 3) per view, as given
+    t_m2c: np.ndarray = field(default_factory=lambda: np.zeros((0, 0, 3)))  # (V, G, 3)
+
+    def truth_in_view(self, v: int) -> tuple[np.ndarray, np.ndarray]:
+        """The ground truth (R, t) in view v's world: the scene's world, or its camera frame if unposed."""
+        if self.views[v].posed:
+            return self.R_m2w, self.t_m2w
+        return self.R_m2c[v], self.t_m2c[v]
 
     def mask_visib(self, v: int, gt: int) -> np.ndarray:
         return bop_io.read_mask(bop_io.mask_path(self._folder(), self.views[v].im_id, gt, True))
@@ -127,9 +143,10 @@ def scene_dirs(data: Path, split: str, max_scenes: int = 0) -> list[Path]:
     return dirs[:max_scenes] if max_scenes else dirs
 
 
-def load_capture(scene_dir: Path, n_views: int = 0, ideal_depth: bool = False) -> Capture:
-    """A BOP scene folder's views (scene_camera.json with cam_K, depth_scale and cam_R_w2c/cam_t_w2c on
-    every image; rgb/ and depth/); the first `n_views` (0 = all). Ground truth is not read."""
+def load_capture(scene_dir: Path, n_views: int = 0, ideal_depth: bool = False, require_pose: bool = True) -> Capture:
+    """A BOP scene folder's views (scene_camera.json with cam_K, depth_scale and, unless not
+    `require_pose`, cam_R_w2c/cam_t_w2c on every image; rgb/ and depth/); the first `n_views` (0 = all).
+    Ground truth is not read."""
     scene_dir = Path(scene_dir)
     cams = bop_io.read_scene_camera(scene_dir / "scene_camera.json")
     im_ids = sorted(cams)
@@ -138,10 +155,13 @@ def load_capture(scene_dir: Path, n_views: int = 0, ideal_depth: bool = False) -
     views = []
     for im_id in im_ids:
         c = cams[im_id]
-        if "cam_R_w2c" not in c:
+        if "cam_R_w2c" in c:
+            views.append(View(im_id, c["cam_K"], c["cam_R_w2c"], c["cam_t_w2c"], c["depth_scale"]))
+        elif require_pose:
             raise BinsightError("multi-view estimation needs cam_R_w2c/cam_t_w2c (the camera pose) on every image",
                                 file=scene_dir / "scene_camera.json", field=f"{im_id}.cam_R_w2c")
-        views.append(View(im_id, c["cam_K"], c["cam_R_w2c"], c["cam_t_w2c"], c["depth_scale"]))
+        else:
+            views.append(View(im_id, c["cam_K"], np.eye(3), np.zeros(3), c["depth_scale"], posed=False))
     depth0 = bop_io.read_depth_png(bop_io.depth_path(scene_dir, im_ids[0]), views[0].depth_scale)
     h, w = depth0.shape
     capture = Capture(int(scene_dir.name) if scene_dir.name.isdigit() else 0, scene_dir, w, h, views,
@@ -151,9 +171,9 @@ def load_capture(scene_dir: Path, n_views: int = 0, ideal_depth: bool = False) -
     return capture
 
 
-def load_scene(scene_dir: Path, n_views: int = 0, ideal_depth: bool = False) -> TestScene:
+def load_scene(scene_dir: Path, n_views: int = 0, ideal_depth: bool = False, require_pose: bool = True) -> TestScene:
     """A BOP test scene: its capture and its ground truth (scene_gt.json, scene_gt_info.json)."""
-    cap = load_capture(scene_dir, n_views, ideal_depth)
+    cap = load_capture(scene_dir, n_views, ideal_depth, require_pose)
     gt = bop_io.read_scene_gt(scene_dir / "scene_gt.json")
     info = bop_io.read_scene_gt_info(scene_dir / "scene_gt_info.json")
     im_ids = [v.im_id for v in cap.views]
@@ -170,6 +190,8 @@ def load_scene(scene_dir: Path, n_views: int = 0, ideal_depth: bool = False) -> 
     t = np.array([v0.R_w2c.T @ (p["cam_t_m2c"] - v0.t_w2c) for p in first]).reshape(-1, 3)
     visib = np.array([[e["visib_fract"] for e in info[im_id]] for im_id in im_ids]).reshape(len(im_ids), len(first))
     px = np.array([[e["px_count_visib"] for e in info[im_id]] for im_id in im_ids]).reshape(len(im_ids), len(first))
+    R_m2c = np.array([[p["cam_R_m2c"] for p in gt[im_id]] for im_id in im_ids]).reshape(len(im_ids), -1, 3, 3)
+    t_m2c = np.array([[p["cam_t_m2c"] for p in gt[im_id]] for im_id in im_ids]).reshape(len(im_ids), -1, 3)
     return TestScene(cap.scene_id, cap.dir, cap.width, cap.height, cap.views, cap.ideal_depth, cap._rgb, cap._depth,
                      cap._gray, obj_ids=np.array([p["obj_id"] for p in first], dtype=int), R_m2w=R, t_m2w=t,
-                     visib=visib, px_visib=px)
+                     visib=visib, px_visib=px, R_m2c=R_m2c, t_m2c=t_m2c)

@@ -20,6 +20,7 @@ class DatasetSummary:
     scenes: dict[str, int] = field(default_factory=dict)  # split -> scene count
     images: int = 0
     instances: int = 0
+    unposed: int = 0  # images without cam_R_w2c/cam_t_w2c (optional in BOP): single-view methods only
 
 
 @dataclass
@@ -120,9 +121,7 @@ def check_dataset(root: str | Path) -> DatasetSummary:
         for sc in scenes:
             cams = bop_io.read_scene_camera(sc / "scene_camera.json")
             gt = bop_io.read_scene_gt(sc / "scene_gt.json")
-            for im_id in cams:
-                if "cam_R_w2c" not in cams[im_id]:
-                    raise BinsightError("no cam_R_w2c/cam_t_w2c", file=sc / "scene_camera.json", field=str(im_id))
+            s.unposed += sum("cam_R_w2c" not in c for c in cams.values())
             for poses in gt.values():
                 for i, p in enumerate(poses):
                     if p["obj_id"] not in s.models:

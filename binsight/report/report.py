@@ -49,7 +49,7 @@ def pr_figure(summary: dict, out: Path) -> str:
 
 
 def uncertainty_figure(tallies: dict[str, Tally], out: Path) -> str:
-    methods = [m for m in ("ours", "oracle") if m in tallies]
+    methods = [m for m in ("ours", "oracle", "single_view") if m in tallies][:2]
     fig, axes = plt.subplots(1, len(methods), figsize=(5 * len(methods), 3.5), squeeze=False)
     for ax, m in zip(axes[0], methods, strict=True):
         u = tallies[m].uncertainty
@@ -154,7 +154,9 @@ def write_report(out: Path, summary: dict, tallies, scenes, data: Path, split: s
     if vf:
         figs.insert(2, vf)
     sheets = []
-    method = "ours" if scenes and "ours" in scenes[0].estimates else "oracle"
+    method = next((m for m in ("ours", "oracle") if scenes and m in scenes[0].estimates), None)
+    if method is None:  # single-view alone (views without camera poses): no fused estimates to draw
+        n_sheets = 0
     th = summary.get("thresholds") or {}
     threshold = th.get("accept") if th.get("accept") is not None else th.get("review")
     for sc in scenes[:n_sheets]:

@@ -100,10 +100,11 @@ def validate(cfg: Config, data: str | Path, run: str | Path | None, out: str | P
     baselines = vc.baselines if baselines is None else baselines
     ctx = _context(vc, data, run, oracle_only, baselines, log)
     dirs = _scene_dirs(data, split, vc)
+    _single_view_without_poses(ctx, dirs, log)
     out.mkdir(parents=True, exist_ok=True)
     totals = Totals({m: Tally() for m in ctx.methods})
     for sd in tqdm(dirs, desc=f"validate {split}", unit="scene"):
-        scene = load_scene(sd, n_views, ideal_depth=vc.depth == "ideal")
+        scene = load_scene(sd, n_views, ideal_depth=vc.depth == "ideal", require_pose="ours" in ctx.methods)
         seen = replace(scene, views=believed_views(scene.views, vc.camera_error, scene.scene_id))
         got = estimate_scene(ctx, scene, seen)
         t0 = time.time()
@@ -114,10 +115,11 @@ def validate(cfg: Config, data: str | Path, run: str | Path | None, out: str | P
         totals.rows += result_rows(seen, got, ctx.obj.obj_id)
         totals.scenes.append(SceneOutcome(scene.scene_id, got.estimates, outcomes, got.seconds))
     summary = _summary(ctx, totals, split, len(dirs), n_views)
-    if not oracle_only:
+    if "ours" in ctx.methods:
         summary["thresholds"] = thresholds(summary["methods"]["ours"], vc, data, split, len(dirs))
         if vc.write_thresholds:
             write_thresholds(Path(run), summary["thresholds"])
+    if not oracle_only:
         name = bop_io.dataset_name(data, vc.bop_dataset)
         summary["results_file"] = bop_io.results_filename(vc.bop_method, name, split)
         bop_io.write_results_csv(out / summary["results_file"], totals.rows)
@@ -169,6 +171,23 @@ def _context(vc: ValidateConfig, data: Path, run: str | Path | None, oracle_only
                    train_model(obj.mesh, vc.ppf, obj.diameter) if "ppf" in methods else None)
 
 
+def _single_view_without_poses(ctx: Context, dirs: list[Path], log) -> None:
+    """A dataset without cam_R_w2c/cam_t_w2c (optional in BOP) has no world frame the views share: only
+    single-view runs on it, which is said; the oracle alone is refused."""
+    for sd in dirs:
+        cams = bop_io.read_scene_camera(sd / "scene_camera.json")
+        im_id = next((i for i, c in sorted(cams.items()) if "cam_R_w2c" not in c), None)
+        if im_id is None:
+            continue
+        if ctx.est.predictor is None:
+            raise BinsightError("the oracle fuses views and needs cam_R_w2c/cam_t_w2c on every image",
+                                file=sd / "scene_camera.json", field=f"{im_id}.cam_R_w2c")
+        log(f"{sd / 'scene_camera.json'}: image {im_id} has no cam_R_w2c/cam_t_w2c; the multi-view methods need "
+            "the camera poses, so only single-view runs")
+        ctx.methods, ctx.ppf = ["single_view"], None  # PPF fuses the views' clouds too
+        return
+
+
 def _scene_dirs(data: Path, split: str, vc: ValidateConfig) -> list[Path]:
     dirs = scene_dirs(data, split, vc.max_scenes)
     if vc.depth == "ideal":
@@ -188,6 +207,7 @@ def estimate_scene(ctx: Context, scene: TestScene, seen: TestScene | None = None
     if est.predictor is not None:
         dets = est.detect(scene)
         got.seconds["inference"] = dets.seconds
+    if "ours" in ctx.methods:
         t0 = time.time()
         got.estimates["ours"] = est.ours(scene, dets)
         got.seconds["ours"] = time.time() - t0
@@ -198,6 +218,7 @@ def estimate_scene(ctx: Context, scene: TestScene, seen: TestScene | None = None
         t0 = time.time()
         got.single_view = est.single_view(scene, dets)
         got.seconds["single_view"] = time.time() - t0
+    if "pose_fusion" in ctx.methods:
         t0 = time.time()
         got.estimates["pose_fusion"] = est.pose_fusion(scene, got.single_view)
         got.seconds["pose_fusion"] = time.time() - t0 + got.seconds["single_view"]
@@ -246,20 +267,25 @@ def score_estimates(ctx: Context, scene: TestScene, got: SceneEstimates, totals:
     for v, e in got.single_view.items():  # single view is scored per view: the objects that view sees well
         ev_v = (scene.visib[v] >= vc.min_visib_fract)[gt_sel]
         where = {"scene_id": scene.scene_id, "im_id": scene.views[v].im_id}
+        R_v, t_v = scene.truth_in_view(v)
         score_scene(totals.tallies["single_view"], _confident(e, vc.min_confidence),
-                    Truth(R_gt, t_gt, ev_v, where, gt_places, rest), judge)
+                    Truth(R_v[gt_sel], t_v[gt_sel], ev_v, where, gt_places, rest), judge)
     truth = Truth(R_gt, t_gt, evaluated[gt_sel], {"scene_id": scene.scene_id}, gt_places, rest)
     return {m: score_scene(totals.tallies[m], _confident(got.estimates[m], vc.min_confidence), truth, judge)
             for m in ("ours", "pose_fusion", "ppf", "oracle") if m in got.estimates}
 
 
 def result_rows(scene: TestScene, got: SceneEstimates, obj_id: int) -> list[dict]:
-    """Ours' estimates as BOP results rows, one per estimate and image, in each image's camera frame.
-    `time` is per image, as BOP's: the scene's network and ours seconds over its views."""
-    took = (got.seconds.get("inference", 0.0) + got.seconds.get("ours", 0.0)) / max(len(scene.views), 1)
+    """Ours' estimates as BOP results rows, one per estimate and image, in each image's camera frame;
+    without ours (views without camera poses), each view's single-view estimates on its image.
+    `time` is per image, as BOP's: the scene's network and method seconds over its views."""
+    method = "ours" if "ours" in got.estimates else "single_view"
+    took = (got.seconds.get("inference", 0.0) + got.seconds.get(method, 0.0)) / max(len(scene.views), 1)
+    per_view = ({v: got.estimates["ours"] for v in range(len(scene.views))} if method == "ours"
+                else got.single_view)
     rows = []
-    for e in got.estimates.get("ours", []):
-        for view in scene.views:
+    for v, view in enumerate(scene.views):
+        for e in per_view.get(v, []):
             rows.append({"scene_id": scene.scene_id, "im_id": view.im_id, "obj_id": obj_id, "score": e.confidence,
                          "R": view.R_w2c @ e.R, "t": view.R_w2c @ e.t + view.t_w2c, "time": took})
     return rows
