@@ -187,3 +187,19 @@ def test_a_dataset_without_camera_poses_is_validated_single_view_alone_with_the_
     o = subprocess.run([sys.executable, "-m", "binsight.cli.main", "validate", "--config", cfg, "--data", str(jpeg),
                         "--oracle-only", "--out", str(tmp_path / "o")], capture_output=True, text=True, timeout=300)
     assert o.returncode == 2 and "needs cam_R_w2c" in o.stderr and "Traceback" not in o.stderr
+
+
+def test_a_dataset_without_masks_is_validated_without_the_oracle_said_so(fitted, tmp_path):
+    out, r = fitted
+    assert r.returncode == 0, r.stderr[-3000:]
+    data = tmp_path / "nomask"
+    shutil.copytree(out / "data", data, ignore=shutil.ignore_patterns("train_pbr", "mask", "mask_visib"))
+    cfg = str(REPO / "configs" / "ci_e2e.yaml")
+    v = subprocess.run([sys.executable, "-m", "binsight.cli.main", "validate", "--config", cfg, "--data", str(data),
+                        "--run", str(out / "run_ft1"), "--out", str(tmp_path / "r"), "--no-baselines",
+                        "--set", "validate.write_thresholds=false"], capture_output=True, text=True, timeout=900)
+    assert v.returncode == 0, v.stderr[-3000:]
+    assert "no ground-truth masks, so no oracle" in v.stdout
+    got = json.loads((tmp_path / "r" / "summary.json").read_text())["methods"]
+    posed = json.loads((out / "report" / "summary.json").read_text())["methods"]
+    assert list(got) == ["ours"] and got["ours"]["correct_detection_rate"] == posed["ours"]["correct_detection_rate"]

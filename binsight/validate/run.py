@@ -101,6 +101,7 @@ def validate(cfg: Config, data: str | Path, run: str | Path | None, out: str | P
     ctx = _context(vc, data, run, oracle_only, baselines, log)
     dirs = _scene_dirs(data, split, vc)
     _single_view_without_poses(ctx, dirs, log)
+    _no_oracle_without_masks(ctx, dirs, log)
     out.mkdir(parents=True, exist_ok=True)
     totals = Totals({m: Tally() for m in ctx.methods})
     for sd in tqdm(dirs, desc=f"validate {split}", unit="scene"):
@@ -186,6 +187,18 @@ def _single_view_without_poses(ctx: Context, dirs: list[Path], log) -> None:
             "the camera poses, so only single-view runs")
         ctx.methods, ctx.ppf = ["single_view"], None  # PPF fuses the views' clouds too
         return
+
+
+def _no_oracle_without_masks(ctx: Context, dirs: list[Path], log) -> None:
+    """The oracle crops each part by its ground-truth mask; masks are optional in BOP, so a dataset
+    without mask_visib/ is validated without the oracle, which is said (and refused if it is all)."""
+    missing = next((sd / "mask_visib" for sd in dirs if not (sd / "mask_visib").is_dir()), None)
+    if missing is None or "oracle" not in ctx.methods:
+        return
+    if ctx.est.predictor is None:
+        raise BinsightError("the oracle needs the ground-truth masks (mask_visib/)", file=missing)
+    log(f"{missing}: no ground-truth masks, so no oracle (the other methods do not read them)")
+    ctx.methods = [m for m in ctx.methods if m != "oracle"]
 
 
 def _scene_dirs(data: Path, split: str, vc: ValidateConfig) -> list[Path]:
