@@ -242,3 +242,24 @@ def test_generate_exits_3_when_some_scenes_failed_and_0_when_all_were_written(tm
     assert main(["generate", "--out", str(tmp_path / "d"), "--scenes", "2"]) == 3
     monkeypatch.setattr(gen, "generate", fake("skipped"))
     assert main(["generate", "--out", str(tmp_path / "d"), "--scenes", "2"]) == 0
+
+
+def test_an_interrupt_drops_the_queued_scenes_at_once(tmp_path, monkeypatch):
+    import binsight.render.generate as gen
+
+    built: list[int] = []
+
+    def fake_build(cfg, out, split, k, models, fixed):
+        built.append(k)
+        time.sleep(0.05)
+        return gen.SceneReport(k, "done", 1, {}, 0.05)
+
+    def interrupt(rep):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(gen, "build_scene", fake_build)
+    cfg = load_config(None, ["generate.scenes=40", "generate.workers=2"])
+    t0 = time.time()
+    with pytest.raises(KeyboardInterrupt):
+        generate(cfg, tmp_path / "d", "test", on_scene=interrupt)
+    assert len(built) <= 4 and time.time() - t0 < 5  # not the 40 queued scenes' 1 s

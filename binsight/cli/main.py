@@ -273,7 +273,25 @@ def build_parser() -> argparse.ArgumentParser:
     from binsight.cli.commands import register as register_trainer
 
     register_trainer(sub, _common)
+    for name, sp in sub.choices.items():
+        sp.epilog = f"example: {EXAMPLES[name]}"
     return p
+
+
+EXAMPLES = {
+    "cad": "binsight cad parts/flange.stl --out work/data --units mm",
+    "generate": "binsight generate --out work/data --scenes 24 --preview",
+    "validate": "binsight validate --data work/data --run work/run --out work/report",
+    "estimate": "binsight estimate --run work/run --scene captures/test/000000 --out work/est",
+    "demo": "binsight demo --out out/demo",
+    "fit": "binsight fit parts/flange.stl --out out/flange",
+    "bop-params": "binsight bop-params --data work/data --name mybins",
+    "config": "binsight config --config configs/fit.yaml --set train.keypoints.steps=3000",
+    "check": "binsight check --data work/data",
+    "train": "binsight train --data work/data --out work/run",
+    "export": "binsight export --run work/run",
+    "keep": "binsight keep --run work/run --out bench/networks/my_part --half",
+}
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -268,17 +268,23 @@ def generate(
         futures = [
             pool.submit(build_scene, cfg, out, split, k, models, fixed) for k in range(g.scenes)
         ]
-        for f in futures:
-            rep = f.result()
-            reports.append(rep)
-            bar.update(1)
-            if on_scene is not None:
-                on_scene(rep)
-            if rep.status == "failed":
-                tqdm.write(
-                    f"scene {rep.scene_id}: physics failed after {rep.attempts} attempts "
-                    f"({rep.stats['error']}); skipped"
-                )
+        try:
+            for f in futures:
+                rep = f.result()
+                reports.append(rep)
+                bar.update(1)
+                if on_scene is not None:
+                    on_scene(rep)
+                if rep.status == "failed":
+                    tqdm.write(
+                        f"scene {rep.scene_id}: physics failed after {rep.attempts} attempts "
+                        f"({rep.stats['error']}); skipped"
+                    )
+        except BaseException:
+            # Ctrl-C or an error: the queued scenes are dropped at once; a running one's staged folder
+            # is removed when its Blender process ends, so no partial scene stays.
+            pool.shutdown(wait=False, cancel_futures=True)
+            raise
     totals: dict[str, float] = {}
     for r in reports:
         for k, v in r.stats.get("stage_seconds", {}).items():
