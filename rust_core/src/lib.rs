@@ -14,6 +14,7 @@
 pub mod error;
 pub mod geom;
 pub mod metrics;
+pub mod panic_guard;
 pub mod pose;
 pub mod refine;
 #[cfg(test)]

@@ -25,44 +25,46 @@ pub(super) fn rasterize<'py>(
     height: usize,
     amodal: bool,
 ) -> PyResult<Bound<'py, PyDict>> {
-    let k = mat3(K, "K")?;
-    let mut verts: Vec<Vec<[f64; 3]>> = Vec::new();
-    let mut faces: Vec<Vec<[usize; 3]>> = Vec::new();
-    for (n, item) in instances.try_iter()?.enumerate() {
-        let item = item?;
-        let v = item.get_item(0)?;
-        let f = item.get_item(1)?;
-        let (vv, ff) = mesh_arrays(&v, &f, &format!("instances[{n}]"))?;
-        verts.push(vv);
-        faces.push(ff);
-    }
-    let inst: Vec<raster::Instance> = verts
-        .iter()
-        .zip(&faces)
-        .map(|(v, f)| raster::Instance {
-            vertices: v,
-            faces: f,
-        })
-        .collect();
-    let (r, masks) = raster::rasterize(&k, &inst, width, height, amodal).map_err(to_py)?;
-    let d = PyDict::new(py);
-    d.set_item(
-        "depth",
-        PyArray1::from_vec(py, r.depth).reshape([height, width])?,
-    )?;
-    d.set_item(
-        "index",
-        PyArray1::from_vec(py, r.index).reshape([height, width])?,
-    )?;
-    if amodal {
-        let n = masks.len();
-        let flat: Vec<bool> = masks.into_iter().flatten().collect();
+    super::guard::guarded("rasterize", || {
+        let k = mat3(K, "K")?;
+        let mut verts: Vec<Vec<[f64; 3]>> = Vec::new();
+        let mut faces: Vec<Vec<[usize; 3]>> = Vec::new();
+        for (n, item) in instances.try_iter()?.enumerate() {
+            let item = item?;
+            let v = item.get_item(0)?;
+            let f = item.get_item(1)?;
+            let (vv, ff) = mesh_arrays(&v, &f, &format!("instances[{n}]"))?;
+            verts.push(vv);
+            faces.push(ff);
+        }
+        let inst: Vec<raster::Instance> = verts
+            .iter()
+            .zip(&faces)
+            .map(|(v, f)| raster::Instance {
+                vertices: v,
+                faces: f,
+            })
+            .collect();
+        let (r, masks) = raster::rasterize(&k, &inst, width, height, amodal).map_err(to_py)?;
+        let d = PyDict::new(py);
         d.set_item(
-            "amodal",
-            PyArray1::from_vec(py, flat).reshape([n, height, width])?,
+            "depth",
+            PyArray1::from_vec(py, r.depth).reshape([height, width])?,
         )?;
-    }
-    Ok(d)
+        d.set_item(
+            "index",
+            PyArray1::from_vec(py, r.index).reshape([height, width])?,
+        )?;
+        if amodal {
+            let n = masks.len();
+            let flat: Vec<bool> = masks.into_iter().flatten().collect();
+            d.set_item(
+                "amodal",
+                PyArray1::from_vec(py, flat).reshape([n, height, width])?,
+            )?;
+        }
+        Ok(d)
+    })
 }
 /// Pixel coordinates (N, 2) of world points; rows of points behind a camera are NaN.
 #[pyfunction]
@@ -75,23 +77,25 @@ pub(super) fn project_points<'py>(
     R_w2c: &Bound<'py, PyAny>,
     t_w2c: &Bound<'py, PyAny>,
 ) -> PyResult<Bound<'py, PyAny>> {
-    let cam = Camera::new(
-        mat3(K, "K")?,
-        Pose::new(mat3(R_w2c, "R_w2c")?, vec3(t_w2c, "t_w2c")?),
-        None,
-    )
-    .map_err(to_py)?;
-    let p = pts(points, "points")?;
-    let flat: Vec<f64> = p
-        .iter()
-        .flat_map(|q| {
-            cam.project(q)
-                .map_or([f64::NAN, f64::NAN], |uv| [uv.x, uv.y])
-        })
-        .collect();
-    Ok(PyArray1::from_vec(py, flat)
-        .reshape([p.len(), 2])?
-        .into_any())
+    super::guard::guarded("project_points", || {
+        let cam = Camera::new(
+            mat3(K, "K")?,
+            Pose::new(mat3(R_w2c, "R_w2c")?, vec3(t_w2c, "t_w2c")?),
+            None,
+        )
+        .map_err(to_py)?;
+        let p = pts(points, "points")?;
+        let flat: Vec<f64> = p
+            .iter()
+            .flat_map(|q| {
+                cam.project(q)
+                    .map_or([f64::NAN, f64::NAN], |uv| [uv.x, uv.y])
+            })
+            .collect();
+        Ok(PyArray1::from_vec(py, flat)
+            .reshape([p.len(), 2])?
+            .into_any())
+    })
 }
 
 /// Masked depth (H, W) → world points. Returns {"points": (N, 3), "pixels": (N,) flat index}.
@@ -109,43 +113,45 @@ pub(super) fn depth_to_cloud<'py>(
     min_depth: f64,
     max_depth: f64,
 ) -> PyResult<Bound<'py, PyDict>> {
-    let cam = Camera::new(
-        mat3(K, "K")?,
-        Pose::new(mat3(R_w2c, "R_w2c")?, vec3(t_w2c, "t_w2c")?),
-        None,
-    )
-    .map_err(to_py)?;
-    let (mut dd, ds) = shaped(depth, "depth", &[None, None])?;
-    if !(depth_scale.is_finite() && depth_scale > 0.0) {
-        return Err(err("depth_scale: must be > 0"));
-    }
-    for v in &mut dd {
-        *v *= depth_scale;
-    }
-    let m = match mask {
-        Some(m) if !m.is_none() => {
-            let (md, ms) = f64_array(m, "mask")?;
-            if ms != ds {
-                return Err(err(format!("mask: shape {ms:?} differs from depth {ds:?}")));
-            }
-            Some(md.into_iter().map(|v| v != 0.0).collect::<Vec<bool>>())
+    super::guard::guarded("depth_to_cloud", || {
+        let cam = Camera::new(
+            mat3(K, "K")?,
+            Pose::new(mat3(R_w2c, "R_w2c")?, vec3(t_w2c, "t_w2c")?),
+            None,
+        )
+        .map_err(to_py)?;
+        let (mut dd, ds) = shaped(depth, "depth", &[None, None])?;
+        if !(depth_scale.is_finite() && depth_scale > 0.0) {
+            return Err(err("depth_scale: must be > 0"));
         }
-        _ => None,
-    };
-    let c = depth_to_world(
-        &cam,
-        &dd,
-        ds[1],
-        ds[0],
-        m.as_deref(),
-        (min_depth, max_depth),
-    )
-    .map_err(to_py)?;
-    let d = PyDict::new(py);
-    d.set_item("points", np_points(py, &c.points)?)?;
-    let px: Vec<i64> = c.pixels.iter().map(|&p| p as i64).collect();
-    d.set_item("pixels", PyArray1::from_vec(py, px))?;
-    Ok(d)
+        for v in &mut dd {
+            *v *= depth_scale;
+        }
+        let m = match mask {
+            Some(m) if !m.is_none() => {
+                let (md, ms) = f64_array(m, "mask")?;
+                if ms != ds {
+                    return Err(err(format!("mask: shape {ms:?} differs from depth {ds:?}")));
+                }
+                Some(md.into_iter().map(|v| v != 0.0).collect::<Vec<bool>>())
+            }
+            _ => None,
+        };
+        let c = depth_to_world(
+            &cam,
+            &dd,
+            ds[1],
+            ds[0],
+            m.as_deref(),
+            (min_depth, max_depth),
+        )
+        .map_err(to_py)?;
+        let d = PyDict::new(py);
+        d.set_item("points", np_points(py, &c.points)?)?;
+        let px: Vec<i64> = c.pixels.iter().map(|&p| p as i64).collect();
+        d.set_item("pixels", PyArray1::from_vec(py, px))?;
+        Ok(d)
+    })
 }
 
 /// Rigid transform (R (3,3), t (3,)) minimising Σ w‖R·src + t − dst‖².
@@ -157,12 +163,14 @@ pub(super) fn kabsch<'py>(
     dst: &Bound<'py, PyAny>,
     weights: Option<&Bound<'py, PyAny>>,
 ) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyAny>)> {
-    let s = pts(src, "src")?;
-    let d = pts(dst, "dst")?;
-    let w = weights
-        .filter(|w| !w.is_none())
-        .map(|w| vec1(w, "weights"))
-        .transpose()?;
-    let p = crate::geom::kabsch::kabsch(&s, &d, w.as_deref()).map_err(to_py)?;
-    Ok((np_mat3(py, &p.r)?, np_vec3(py, &p.t)))
+    super::guard::guarded("kabsch", || {
+        let s = pts(src, "src")?;
+        let d = pts(dst, "dst")?;
+        let w = weights
+            .filter(|w| !w.is_none())
+            .map(|w| vec1(w, "weights"))
+            .transpose()?;
+        let p = crate::geom::kabsch::kabsch(&s, &d, w.as_deref()).map_err(to_py)?;
+        Ok((np_mat3(py, &p.r)?, np_vec3(py, &p.t)))
+    })
 }

@@ -117,5 +117,7 @@ pub(super) fn icp_py<'py>(
     t: &Bound<'py, PyAny>,
     kwargs: Option<&Bound<'py, PyDict>>,
 ) -> PyResult<Bound<'py, PyDict>> {
-    run_icp(py, &model.get().inner, scene, R, t, kwargs)
+    super::guard::guarded("icp", || {
+        run_icp(py, &model.get().inner, scene, R, t, kwargs)
+    })
 }

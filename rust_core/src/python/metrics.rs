@@ -16,23 +16,25 @@ pub(super) fn symmetry_transforms<'py>(
     model_info: &Bound<'py, PyAny>,
     max_sym_disc_step: f64,
 ) -> PyResult<Bound<'py, PyAny>> {
-    if model_info.cast::<PyDict>().is_err() {
-        return Err(err("model_info: expected a models_info entry (dict)"));
-    }
-    let mut s = super::convert::symmetries(Some(model_info), max_sym_disc_step)?;
-    if s.is_empty() {
-        s.push(Pose::identity());
-    }
-    let flat: Vec<f64> = s
-        .iter()
-        .flat_map(|p| {
-            let m = p.to_matrix4();
-            (0..16).map(move |i| m[(i / 4, i % 4)])
-        })
-        .collect();
-    Ok(PyArray1::from_vec(py, flat)
-        .reshape([s.len(), 4, 4])?
-        .into_any())
+    super::guard::guarded("symmetry_transforms", || {
+        if model_info.cast::<PyDict>().is_err() {
+            return Err(err("model_info: expected a models_info entry (dict)"));
+        }
+        let mut s = super::convert::symmetries(Some(model_info), max_sym_disc_step)?;
+        if s.is_empty() {
+            s.push(Pose::identity());
+        }
+        let flat: Vec<f64> = s
+            .iter()
+            .flat_map(|p| {
+                let m = p.to_matrix4();
+                (0..16).map(move |i| m[(i / 4, i % 4)])
+            })
+            .collect();
+        Ok(PyArray1::from_vec(py, flat)
+            .reshape([s.len(), 4, 4])?
+            .into_any())
+    })
 }
 
 /// {"add", "adi", "add_sym", "mssd", "re", "te", "re_sym", "te_sym"} of an estimate against ground truth
@@ -49,31 +51,33 @@ pub(super) fn pose_errors<'py>(
     model_points: &Bound<'py, PyAny>,
     symmetries: Option<&Bound<'py, PyAny>>,
 ) -> PyResult<Bound<'py, PyDict>> {
-    let e = pose_of(R_est, t_est, "est")?;
-    let g = pose_of(R_gt, t_gt, "gt")?;
-    let p = pts(model_points, "model_points")?;
-    let syms = super::convert::symmetries(symmetries, metrics::DEFAULT_SYM_DISC_STEP)?;
-    let (add, adi, add_sym, mssd) = py
-        .detach(|| -> crate::error::Result<(f64, f64, f64, f64)> {
-            Ok((
-                metrics::add(&e, &g, &p)?,
-                metrics::adi(&e, &g, &p)?,
-                metrics::add_sym(&e, &g, &p, &syms)?,
-                metrics::mssd(&e, &g, &p, &syms)?,
-            ))
-        })
-        .map_err(to_py)?;
-    let (re_s, te_s) = metrics::re_te_sym(&e, &g, &syms);
-    let d = PyDict::new(py);
-    d.set_item("add", add)?;
-    d.set_item("adi", adi)?;
-    d.set_item("add_sym", add_sym)?;
-    d.set_item("mssd", mssd)?;
-    d.set_item("re", metrics::re(&e, &g))?;
-    d.set_item("te", metrics::te(&e, &g))?;
-    d.set_item("re_sym", re_s)?;
-    d.set_item("te_sym", te_s)?;
-    Ok(d)
+    super::guard::guarded("pose_errors", || {
+        let e = pose_of(R_est, t_est, "est")?;
+        let g = pose_of(R_gt, t_gt, "gt")?;
+        let p = pts(model_points, "model_points")?;
+        let syms = super::convert::symmetries(symmetries, metrics::DEFAULT_SYM_DISC_STEP)?;
+        let (add, adi, add_sym, mssd) = py
+            .detach(|| -> crate::error::Result<(f64, f64, f64, f64)> {
+                Ok((
+                    metrics::add(&e, &g, &p)?,
+                    metrics::adi(&e, &g, &p)?,
+                    metrics::add_sym(&e, &g, &p, &syms)?,
+                    metrics::mssd(&e, &g, &p, &syms)?,
+                ))
+            })
+            .map_err(to_py)?;
+        let (re_s, te_s) = metrics::re_te_sym(&e, &g, &syms);
+        let d = PyDict::new(py);
+        d.set_item("add", add)?;
+        d.set_item("adi", adi)?;
+        d.set_item("add_sym", add_sym)?;
+        d.set_item("mssd", mssd)?;
+        d.set_item("re", metrics::re(&e, &g))?;
+        d.set_item("te", metrics::te(&e, &g))?;
+        d.set_item("re_sym", re_s)?;
+        d.set_item("te_sym", te_s)?;
+        Ok(d)
+    })
 }
 
 /// bop_toolkit-style matching: (E,) int64 ground-truth index per estimate, −1 if unmatched.
@@ -85,28 +89,30 @@ pub(super) fn match_poses<'py>(
     errors: &Bound<'py, PyAny>,
     thresholds: &Bound<'py, PyAny>,
 ) -> PyResult<Bound<'py, PyAny>> {
-    let s = vec1(scores, "scores")?;
-    let (e, es) = f64_array(errors, "errors")?;
-    let (n_e, n_g) = match es.as_slice() {
-        [a, b] => (*a, *b),
-        [0] => (0, 0),
-        _ => return Err(err(format!("errors: expected (E, G), got {es:?}"))),
-    };
-    let th = vec1(thresholds, "thresholds")?;
-    let th = if th.len() == 1 && n_g != 1 {
-        vec![th[0]; n_g]
-    } else {
-        th
-    };
-    if n_e != s.len() {
-        return Err(err("errors: one row per score required"));
-    }
-    let rows: Vec<Vec<f64>> = (0..n_e)
-        .map(|i| e[i * n_g..(i + 1) * n_g].to_vec())
-        .collect();
-    let m = metrics::match_poses(&s, &rows, &th).map_err(to_py)?;
-    let out: Vec<i64> = m.iter().map(|g| g.map_or(-1, |g| g as i64)).collect();
-    Ok(PyArray1::from_vec(py, out).into_any())
+    super::guard::guarded("match_poses", || {
+        let s = vec1(scores, "scores")?;
+        let (e, es) = f64_array(errors, "errors")?;
+        let (n_e, n_g) = match es.as_slice() {
+            [a, b] => (*a, *b),
+            [0] => (0, 0),
+            _ => return Err(err(format!("errors: expected (E, G), got {es:?}"))),
+        };
+        let th = vec1(thresholds, "thresholds")?;
+        let th = if th.len() == 1 && n_g != 1 {
+            vec![th[0]; n_g]
+        } else {
+            th
+        };
+        if n_e != s.len() {
+            return Err(err("errors: one row per score required"));
+        }
+        let rows: Vec<Vec<f64>> = (0..n_e)
+            .map(|i| e[i * n_g..(i + 1) * n_g].to_vec())
+            .collect();
+        let m = metrics::match_poses(&s, &rows, &th).map_err(to_py)?;
+        let out: Vec<i64> = m.iter().map(|g| g.map_or(-1, |g| g as i64)).collect();
+        Ok(PyArray1::from_vec(py, out).into_any())
+    })
 }
 
 /// Errors and matches of one object type in one scene. Returns {"errors": (E, G), "matches":
@@ -128,32 +134,34 @@ pub(super) fn evaluate_scene<'py>(
     error_type: &str,
     correct_fraction: f64,
 ) -> PyResult<Bound<'py, PyDict>> {
-    let est = poses_of(R_est, t_est, "est")?;
-    let gt = poses_of(R_gt, t_gt, "gt")?;
-    let s = vec1(scores, "scores")?;
-    if s.len() != est.len() {
-        return Err(err("scores: one score per estimate required"));
-    }
-    if !(diameter.is_finite() && diameter > 0.0 && correct_fraction > 0.0) {
-        return Err(err("diameter and correct_fraction must be > 0"));
-    }
-    let kind: ErrorType = error_type.parse().map_err(to_py)?;
-    let p = pts(model_points, "model_points")?;
-    let syms = super::convert::symmetries(symmetries, metrics::DEFAULT_SYM_DISC_STEP)?;
-    let errors = py
-        .detach(|| -> crate::error::Result<Vec<Vec<f64>>> {
-            est.iter()
-                .map(|e| {
-                    gt.iter()
-                        .map(|g| metrics::pose_error(kind, e, g, &p, &syms))
-                        .collect()
-                })
-                .collect()
-        })
-        .map_err(to_py)?;
-    let th = vec![correct_fraction * diameter; gt.len()];
-    let m = metrics::match_poses(&s, &errors, &th).map_err(to_py)?;
-    scene_result(py, &errors, &m, gt.len())
+    super::guard::guarded("evaluate_scene", || {
+        let est = poses_of(R_est, t_est, "est")?;
+        let gt = poses_of(R_gt, t_gt, "gt")?;
+        let s = vec1(scores, "scores")?;
+        if s.len() != est.len() {
+            return Err(err("scores: one score per estimate required"));
+        }
+        if !(diameter.is_finite() && diameter > 0.0 && correct_fraction > 0.0) {
+            return Err(err("diameter and correct_fraction must be > 0"));
+        }
+        let kind: ErrorType = error_type.parse().map_err(to_py)?;
+        let p = pts(model_points, "model_points")?;
+        let syms = super::convert::symmetries(symmetries, metrics::DEFAULT_SYM_DISC_STEP)?;
+        let errors = py
+            .detach(|| -> crate::error::Result<Vec<Vec<f64>>> {
+                est.iter()
+                    .map(|e| {
+                        gt.iter()
+                            .map(|g| metrics::pose_error(kind, e, g, &p, &syms))
+                            .collect()
+                    })
+                    .collect()
+            })
+            .map_err(to_py)?;
+        let th = vec![correct_fraction * diameter; gt.len()];
+        let m = metrics::match_poses(&s, &errors, &th).map_err(to_py)?;
+        scene_result(py, &errors, &m, gt.len())
+    })
 }
 
 /// `R_{name}` (N, 3, 3) and `t_{name}` (N, 3) as N checked poses.
@@ -224,13 +232,15 @@ pub(super) fn precision_recall<'py>(
     tp: &Bound<'py, PyAny>,
     n_gt: usize,
 ) -> PyResult<Bound<'py, PyDict>> {
-    let s = vec1(scores, "scores")?;
-    let t: Vec<bool> = vec1(tp, "tp")?.into_iter().map(|v| v != 0.0).collect();
-    let c = metrics::precision_recall(&s, &t, n_gt).map_err(to_py)?;
-    let d = PyDict::new(py);
-    d.set_item("thresholds", PyArray1::from_vec(py, c.thresholds))?;
-    d.set_item("precision", PyArray1::from_vec(py, c.precision))?;
-    d.set_item("recall", PyArray1::from_vec(py, c.recall))?;
-    d.set_item("average_precision", c.average_precision)?;
-    Ok(d)
+    super::guard::guarded("precision_recall", || {
+        let s = vec1(scores, "scores")?;
+        let t: Vec<bool> = vec1(tp, "tp")?.into_iter().map(|v| v != 0.0).collect();
+        let c = metrics::precision_recall(&s, &t, n_gt).map_err(to_py)?;
+        let d = PyDict::new(py);
+        d.set_item("thresholds", PyArray1::from_vec(py, c.thresholds))?;
+        d.set_item("precision", PyArray1::from_vec(py, c.precision))?;
+        d.set_item("recall", PyArray1::from_vec(py, c.recall))?;
+        d.set_item("average_precision", c.average_precision)?;
+        Ok(d)
+    })
 }

@@ -4,6 +4,7 @@
 mod convert;
 mod detections;
 mod geom;
+mod guard;
 mod icp;
 mod kwargs;
 mod metrics;

@@ -55,22 +55,24 @@ pub(super) fn associate_detections<'py>(
     detections: &Bound<'py, PyAny>,
     assoc_radius: f64,
 ) -> PyResult<Bound<'py, PyList>> {
-    let cams = super::convert::cameras(cameras)?;
-    let mut inputs = super::detections::detections(detections)?;
-    let dets = as_detections(&mut inputs)?;
-    let world = fusion::to_world(&cams, &dets).map_err(to_py)?;
-    let groups = associate::associate(&dets, &world, assoc_radius).map_err(to_py)?;
-    let out = PyList::empty(py);
-    for g in groups {
-        let d = PyDict::new(py);
-        d.set_item("detections", g.detections)?;
-        match g.centre {
-            Some(c) => d.set_item("centre", np_vec3(py, &c))?,
-            None => d.set_item("centre", py.None())?,
+    super::guard::guarded("associate_detections", || {
+        let cams = super::convert::cameras(cameras)?;
+        let mut inputs = super::detections::detections(detections)?;
+        let dets = as_detections(&mut inputs)?;
+        let world = fusion::to_world(&cams, &dets).map_err(to_py)?;
+        let groups = associate::associate(&dets, &world, assoc_radius).map_err(to_py)?;
+        let out = PyList::empty(py);
+        for g in groups {
+            let d = PyDict::new(py);
+            d.set_item("detections", g.detections)?;
+            match g.centre {
+                Some(c) => d.set_item("centre", np_vec3(py, &c))?,
+                None => d.set_item("centre", py.None())?,
+            }
+            out.append(d)?;
         }
-        out.append(d)?;
-    }
-    Ok(out)
+        Ok(out)
+    })
 }
 
 /// U_k(p) of world points p with keypoint indices k over the views of `group`.
@@ -88,30 +90,32 @@ pub(super) fn keypoint_uncertainty<'py>(
     eps: f64,
     views: &str,
 ) -> PyResult<Bound<'py, PyDict>> {
-    let cams = super::convert::cameras(cameras)?;
-    let mut inputs = super::detections::detections(detections)?;
-    let dets = as_detections(&mut inputs)?;
-    let g = group_of(group, dets.len())?;
-    let p = pts(points, "points")?;
-    let k_max = dets.first().map_or(0, |d| d.heatmaps.k);
-    let ks = ints(kp_index, "kp_index", k_max as f64)?;
-    if ks.len() != p.len() {
-        return Err(err("kp_index: one keypoint index per point required"));
-    }
-    let mode: ViewMode = views.parse().map_err(to_py)?;
-    let field = Field::new(&cams, &dets, &g, mode, eps).map_err(to_py)?;
-    let (u, n): (Vec<f64>, Vec<i64>) = p
-        .iter()
-        .zip(&ks)
-        .map(|(q, &k)| {
-            let (u, n) = field.eval(k, q);
-            (u, n as i64)
-        })
-        .unzip();
-    let d = PyDict::new(py);
-    d.set_item("u", PyArray1::from_vec(py, u))?;
-    d.set_item("n_views", PyArray1::from_vec(py, n))?;
-    Ok(d)
+    super::guard::guarded("keypoint_uncertainty", || {
+        let cams = super::convert::cameras(cameras)?;
+        let mut inputs = super::detections::detections(detections)?;
+        let dets = as_detections(&mut inputs)?;
+        let g = group_of(group, dets.len())?;
+        let p = pts(points, "points")?;
+        let k_max = dets.first().map_or(0, |d| d.heatmaps.k);
+        let ks = ints(kp_index, "kp_index", k_max as f64)?;
+        if ks.len() != p.len() {
+            return Err(err("kp_index: one keypoint index per point required"));
+        }
+        let mode: ViewMode = views.parse().map_err(to_py)?;
+        let field = Field::new(&cams, &dets, &g, mode, eps).map_err(to_py)?;
+        let (u, n): (Vec<f64>, Vec<i64>) = p
+            .iter()
+            .zip(&ks)
+            .map(|(q, &k)| {
+                let (u, n) = field.eval(k, q);
+                (u, n as i64)
+            })
+            .unzip();
+        let d = PyDict::new(py);
+        d.set_item("u", PyArray1::from_vec(py, u))?;
+        d.set_item("n_views", PyArray1::from_vec(py, n))?;
+        Ok(d)
+    })
 }
 
 pub(super) fn hyp_dict<'py>(py: Python<'py>, h: &Hypothesis) -> PyResult<Bound<'py, PyDict>> {
@@ -137,28 +141,30 @@ pub(super) fn ransac_pose<'py>(
     symmetries: Option<&Bound<'py, PyAny>>,
     params: Option<PyRef<'py, PyPoseParams>>,
 ) -> PyResult<Bound<'py, PyList>> {
-    let cams = super::convert::cameras(cameras)?;
-    let mut inputs = super::detections::detections(detections)?;
-    let dets = as_detections(&mut inputs)?;
-    let g = group_of(group, dets.len())?;
-    let kps = pts(model_keypoints, "model_keypoints")?;
-    let pp = params.map_or_else(PyPoseParams::default, |p| p.clone());
-    let (p, eps, mode) = (pp.ransac(), pp.eps(), pp.view_mode()?);
-    let syms = super::convert::symmetries(symmetries, pp.step())?;
-    let hyps = py
-        .detach(|| -> crate::error::Result<Vec<Hypothesis>> {
-            let world = fusion::to_world(&cams, &dets)?;
-            let field = Field::new(&cams, &dets, &g, mode, eps)?;
-            let cands: Vec<_> = g.iter().flat_map(|&d| world[d].iter().copied()).collect();
-            let (u, _) = pipeline::candidate_uncertainty(&field, &dets, &g, &cands, 0);
-            ransac::ransac(&field, &cands, &u, &kps, &syms, &p)
-        })
-        .map_err(to_py)?;
-    let out = PyList::empty(py);
-    for h in &hyps {
-        out.append(hyp_dict(py, h)?)?;
-    }
-    Ok(out)
+    super::guard::guarded("ransac_pose", || {
+        let cams = super::convert::cameras(cameras)?;
+        let mut inputs = super::detections::detections(detections)?;
+        let dets = as_detections(&mut inputs)?;
+        let g = group_of(group, dets.len())?;
+        let kps = pts(model_keypoints, "model_keypoints")?;
+        let pp = params.map_or_else(PyPoseParams::default, |p| p.clone());
+        let (p, eps, mode) = (pp.ransac(), pp.eps(), pp.view_mode()?);
+        let syms = super::convert::symmetries(symmetries, pp.step())?;
+        let hyps = py
+            .detach(|| -> crate::error::Result<Vec<Hypothesis>> {
+                let world = fusion::to_world(&cams, &dets)?;
+                let field = Field::new(&cams, &dets, &g, mode, eps)?;
+                let cands: Vec<_> = g.iter().flat_map(|&d| world[d].iter().copied()).collect();
+                let (u, _) = pipeline::candidate_uncertainty(&field, &dets, &g, &cands, 0);
+                ransac::ransac(&field, &cands, &u, &kps, &syms, &p)
+            })
+            .map_err(to_py)?;
+        let out = PyList::empty(py);
+        for h in &hyps {
+            out.append(hyp_dict(py, h)?)?;
+        }
+        Ok(out)
+    })
 }
 
 /// `groups`: a list of dicts {"detections": [indices], "R": (3, 3) | None, "t": (3,) | None}.
@@ -212,21 +218,31 @@ pub(super) fn estimate_poses<'py>(
     twins: Option<&Bound<'py, PyAny>>,
     groups: Option<&Bound<'py, PyAny>>,
 ) -> PyResult<Bound<'py, PyList>> {
-    let cams = super::convert::cameras(cameras)?;
-    let mut inputs = super::detections::detections(detections)?;
-    let dets = as_detections(&mut inputs)?;
-    let kps = pts(model_keypoints, "model_keypoints")?;
-    let pp = params.map_or_else(PyPoseParams::default, |p| p.clone());
-    let p = pp.to_core(super::convert::symmetries(twins, pp.step())?)?;
-    let groups = groups.map(given_groups).transpose()?;
-    let syms = super::convert::symmetries(symmetries, pp.step())?;
-    let m = &model.get().inner;
-    let est = py
-        .detach(|| {
-            pipeline::estimate_poses_grouped(&cams, &dets, groups.as_deref(), &kps, m, &syms, &p)
-        })
-        .map_err(to_py)?;
-    estimates_list(py, &est)
+    super::guard::guarded("estimate_poses", || {
+        let cams = super::convert::cameras(cameras)?;
+        let mut inputs = super::detections::detections(detections)?;
+        let dets = as_detections(&mut inputs)?;
+        let kps = pts(model_keypoints, "model_keypoints")?;
+        let pp = params.map_or_else(PyPoseParams::default, |p| p.clone());
+        let p = pp.to_core(super::convert::symmetries(twins, pp.step())?)?;
+        let groups = groups.map(given_groups).transpose()?;
+        let syms = super::convert::symmetries(symmetries, pp.step())?;
+        let m = &model.get().inner;
+        let est = py
+            .detach(|| {
+                pipeline::estimate_poses_grouped(
+                    &cams,
+                    &dets,
+                    groups.as_deref(),
+                    &kps,
+                    m,
+                    &syms,
+                    &p,
+                )
+            })
+            .map_err(to_py)?;
+        estimates_list(py, &est)
+    })
 }
 
 /// One dict per estimated object: the pose, its scores, the ICP result and the hypotheses.

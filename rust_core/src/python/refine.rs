@@ -60,32 +60,34 @@ pub(super) fn refine_depth<'py>(
     poses: &Bound<'py, PyAny>,
     params: Option<PyRef<'py, refine::DepthRefineParams>>,
 ) -> PyResult<Bound<'py, PyList>> {
-    let (vv, ff) = mesh_arrays(vertices, faces, "mesh")?;
-    let mesh = refine::Mesh::new(vv, ff).map_err(to_py)?;
-    let mut cams = Vec::new();
-    let mut depths: Vec<ViewImages> = Vec::new();
-    for (i, v) in views.try_iter()?.enumerate() {
-        let (cam, images) = view_input(&v?, &format!("views[{i}]"))?;
-        cams.push(cam);
-        depths.push(images);
-    }
-    let ps = pose_pairs(poses)?;
-    let p = params.map_or_else(refine::DepthRefineParams::default, |p| p.clone());
-    let dv: Vec<refine::DepthView> = cams
-        .iter()
-        .zip(&depths)
-        .map(|(cam, (d, w, h, g))| refine::DepthView {
-            cam,
-            width: *w,
-            height: *h,
-            depth: d,
-            gray: g.as_deref(),
-        })
-        .collect();
-    let out = py
-        .detach(|| refine::refine_depth(&mesh, &dv, &ps, &p))
-        .map_err(to_py)?;
-    refined_list(py, &out)
+    super::guard::guarded("refine_depth", || {
+        let (vv, ff) = mesh_arrays(vertices, faces, "mesh")?;
+        let mesh = refine::Mesh::new(vv, ff).map_err(to_py)?;
+        let mut cams = Vec::new();
+        let mut depths: Vec<ViewImages> = Vec::new();
+        for (i, v) in views.try_iter()?.enumerate() {
+            let (cam, images) = view_input(&v?, &format!("views[{i}]"))?;
+            cams.push(cam);
+            depths.push(images);
+        }
+        let ps = pose_pairs(poses)?;
+        let p = params.map_or_else(refine::DepthRefineParams::default, |p| p.clone());
+        let dv: Vec<refine::DepthView> = cams
+            .iter()
+            .zip(&depths)
+            .map(|(cam, (d, w, h, g))| refine::DepthView {
+                cam,
+                width: *w,
+                height: *h,
+                depth: d,
+                gray: g.as_deref(),
+            })
+            .collect();
+        let out = py
+            .detach(|| refine::refine_depth(&mesh, &dv, &ps, &p))
+            .map_err(to_py)?;
+        refined_list(py, &out)
+    })
 }
 
 /// One view's camera and images; `ctx` names it in errors.

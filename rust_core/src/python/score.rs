@@ -18,26 +18,28 @@ pub(super) fn confidence<'py>(
     w_rmse: f64,
     w_outlier: f64,
 ) -> PyResult<Bound<'py, PyAny>> {
-    let w = ScoreWeights {
-        w_kp,
-        w_rmse,
-        w_outlier,
-    };
-    w.validate().map_err(to_py)?;
-    let (u, r, f) = (
-        vec1(uncertainty, "uncertainty")?,
-        vec1(rmse, "rmse")?,
-        vec1(inlier_fraction, "inlier_fraction")?,
-    );
-    if u.len() != r.len() || u.len() != f.len() {
-        return Err(err(
-            "uncertainty, rmse and inlier_fraction need the same length",
-        ));
-    }
-    let c: Vec<f64> = (0..u.len())
-        .map(|i| score::confidence(u[i], r[i], f[i], &w))
-        .collect();
-    Ok(PyArray1::from_vec(py, c).into_any())
+    super::guard::guarded("confidence", || {
+        let w = ScoreWeights {
+            w_kp,
+            w_rmse,
+            w_outlier,
+        };
+        w.validate().map_err(to_py)?;
+        let (u, r, f) = (
+            vec1(uncertainty, "uncertainty")?,
+            vec1(rmse, "rmse")?,
+            vec1(inlier_fraction, "inlier_fraction")?,
+        );
+        if u.len() != r.len() || u.len() != f.len() {
+            return Err(err(
+                "uncertainty, rmse and inlier_fraction need the same length",
+            ));
+        }
+        let c: Vec<f64> = (0..u.len())
+            .map(|i| score::confidence(u[i], r[i], f[i], &w))
+            .collect();
+        Ok(PyArray1::from_vec(py, c).into_any())
+    })
 }
 
 /// Grid-searches weights and a confidence threshold reaching `target_precision` on validation
@@ -53,34 +55,36 @@ pub(super) fn fit_confidence<'py>(
     correct: &Bound<'py, PyAny>,
     target_precision: f64,
 ) -> PyResult<Bound<'py, PyDict>> {
-    let (u, r, f) = (
-        vec1(uncertainty, "uncertainty")?,
-        vec1(rmse, "rmse")?,
-        vec1(inlier_fraction, "inlier_fraction")?,
-    );
-    let c = vec1(correct, "correct")?;
-    if u.len() != r.len() || u.len() != f.len() || u.len() != c.len() {
-        return Err(err(
-            "uncertainty, rmse, inlier_fraction and correct need the same length",
-        ));
-    }
-    let samples: Vec<Sample> = (0..u.len())
-        .map(|i| Sample {
-            u_kp: u[i],
-            rmse: r[i],
-            inlier_fraction: f[i],
-            correct: c[i] != 0.0,
-        })
-        .collect();
-    let fit = score::fit_weights(&samples, target_precision).map_err(to_py)?;
-    let d = PyDict::new(py);
-    d.set_item("w_kp", fit.weights.w_kp)?;
-    d.set_item("w_rmse", fit.weights.w_rmse)?;
-    d.set_item("w_outlier", fit.weights.w_outlier)?;
-    d.set_item("threshold", fit.threshold)?;
-    d.set_item("precision", fit.precision)?;
-    d.set_item("recall", fit.recall)?;
-    d.set_item("average_precision", fit.average_precision)?;
-    d.set_item("achieved", fit.achieved)?;
-    Ok(d)
+    super::guard::guarded("fit_confidence", || {
+        let (u, r, f) = (
+            vec1(uncertainty, "uncertainty")?,
+            vec1(rmse, "rmse")?,
+            vec1(inlier_fraction, "inlier_fraction")?,
+        );
+        let c = vec1(correct, "correct")?;
+        if u.len() != r.len() || u.len() != f.len() || u.len() != c.len() {
+            return Err(err(
+                "uncertainty, rmse, inlier_fraction and correct need the same length",
+            ));
+        }
+        let samples: Vec<Sample> = (0..u.len())
+            .map(|i| Sample {
+                u_kp: u[i],
+                rmse: r[i],
+                inlier_fraction: f[i],
+                correct: c[i] != 0.0,
+            })
+            .collect();
+        let fit = score::fit_weights(&samples, target_precision).map_err(to_py)?;
+        let d = PyDict::new(py);
+        d.set_item("w_kp", fit.weights.w_kp)?;
+        d.set_item("w_rmse", fit.weights.w_rmse)?;
+        d.set_item("w_outlier", fit.weights.w_outlier)?;
+        d.set_item("threshold", fit.threshold)?;
+        d.set_item("precision", fit.precision)?;
+        d.set_item("recall", fit.recall)?;
+        d.set_item("average_precision", fit.average_precision)?;
+        d.set_item("achieved", fit.achieved)?;
+        Ok(d)
+    })
 }
