@@ -68,7 +68,8 @@ def _keep(part: str, out: Path, summary: dict) -> None:
         return
     run = sorted(p for p in out.iterdir() if p.is_dir() and p.name.startswith("run"))[-1]
     kept = keep_run(run, dest, half=True)
-    record = {"part": part, "recipe": "bench/bench_parts.py (configs/fit.yaml)", "kept": kept,
+    record = {"part": part, "recipe": "bench/bench_parts.py", "config": "configs/fit.yaml", "kept": kept,
+              "global_step": kept["global_step"],
               "test_seed": TEST_SEED, "figures": {m: summary["methods"][m] for m in summary["methods"]},
               "recipe_seconds": summary.get("recipe_seconds")}
     for m in record["figures"].values():

@@ -1,5 +1,6 @@
 """The networks kept in bench/networks/ (the benchmark recipe's finished steps, `binsight keep`) still fit
-the recipe: each loads as an --init of configs/bench_paper.yaml on the embedded part it was trained for,
+the recipe: each loads as an --init of its recipe's config (configs/bench_paper.yaml, or the one its
+network.json names) on the embedded part it was trained for,
 so a change to the preset's networks or to the part's keypoints cannot strand them unnoticed."""
 
 from __future__ import annotations
@@ -28,7 +29,8 @@ def test_kept_network_starts_a_fine_tune_of_the_bench_preset(path):
     assert state["finished"] and "kept" in state and "optimizer" not in state
     meta = json.loads((path.parent / "network.json").read_text())
     assert meta["global_step"] == state["global_step"]
-    cfg = load_config(str(REPO / "configs" / "bench_paper.yaml"), [f"generate.part={meta['part']}"])
+    preset = meta.get("config", "configs/bench_paper.yaml")  # the recipe's config it was trained with
+    cfg = load_config(str(REPO / preset), [f"generate.part={meta['part']}"])
     res = intake(meta["part"], cfg.cad, log=lambda *_: None)
     obj = ObjectInfo(obj_id=1, keypoints=res.keypoints, center_index=len(res.keypoints) - 1,
                      diameter=float(res.figures.diameter), symmetries_discrete=[], symmetries_continuous=[])
