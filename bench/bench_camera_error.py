@@ -12,12 +12,12 @@ RUN defaults to bench/networks/bracket_84, exported into OUT/run.
 from __future__ import annotations
 
 import argparse
-import shutil
 import sys
 from pathlib import Path
 
+from kept import kept_run
+
 from binsight.config.schema import load_config
-from binsight.infer.export import export_run
 from binsight.render.generate import generate
 from binsight.validate.run import validate
 
@@ -43,11 +43,7 @@ def main() -> int:
     ap.add_argument("--out", default="out/bench_camera_error")
     args = ap.parse_args()
     out = Path(args.out)
-    run = Path(args.run) if args.run else out / "run"
-    if not args.run and not (run / "model_card.json").exists():
-        run.mkdir(parents=True, exist_ok=True)
-        shutil.copy(REPO / "bench" / "networks" / "bracket_84" / "checkpoint.pt", run / "checkpoint.pt")
-        export_run(run)
+    run = kept_run(args.run, out)
     base = ["generate.stereo.keep_ir=false", f"generate.seed={args.seed}", f"generate.scenes={args.scenes}",
             "validate.ppf.enabled=false", "validate.baselines=false", "validate.views_curve=[8]",
             "validate.report_scenes=0", "validate.write_thresholds=false"]

@@ -13,14 +13,14 @@ refinement, and the rest (per-keypoint uncertainties, sorting). The goal (issue 
 from __future__ import annotations
 
 import argparse
-import shutil
 import sys
 import time
 from pathlib import Path
 
+from kept import kept_run
+
 from binsight.config.schema import load_config
 from binsight.estimate.estimator import Estimator
-from binsight.infer.export import export_run
 from binsight.io.bop_scene import load_capture, scene_dirs
 from binsight.render.generate import generate
 
@@ -40,11 +40,7 @@ def main() -> int:
     ap.add_argument("--set", dest="sets", action="append", default=[])
     args = ap.parse_args()
     out = Path(args.out)
-    run = Path(args.run) if args.run else out / "run"
-    if not args.run and not (run / "model_card.json").exists():
-        run.mkdir(parents=True, exist_ok=True)
-        shutil.copy(REPO / "bench" / "networks" / "bracket_84" / "checkpoint.pt", run / "checkpoint.pt")
-        export_run(run)
+    run = kept_run(args.run, out)
     cfg = load_config(args.config, ["generate.stereo.keep_ir=false", f"generate.seed={args.seed}",
                                     f"generate.scenes={args.scenes}", f"generate.view_plan.views={max(args.views)}",
                                     *args.sets])
