@@ -50,39 +50,37 @@ def test_a_fine_tune_on_fewer_scenes_than_the_run_before_is_refused_naming_the_f
     assert "recipe.fine_tunes.0.keypoint_epochs" in str(e.value)
 
 
-def test_a_finished_later_network_skips_the_steps_before_it(tmp_path, calls, monkeypatch):
-    # As when run_ft1 is a `binsight keep` copy restored on a fresh machine: the first network is not
-    # trained again, and only the scenes the next fine-tune needs are generated.
-    generated: list[tuple[str, int]] = []
+@pytest.fixture
+def generated(calls, monkeypatch) -> list[tuple[str, int]]:
+    """The recipe with generation, validation and the budget stubbed: the (split, scenes) generated."""
+    out: list[tuple[str, int]] = []
     monkeypatch.setattr(recipe, "generate", lambda cfg, data, split, preview=False:
-                        generated.append((split, cfg.generate.scenes)))
+                        out.append((split, cfg.generate.scenes)))
     import binsight.validate.run
 
     monkeypatch.setattr(binsight.validate.run, "validate", lambda cfg, data, run, report, split, baselines:
                         calls.append(("validate", run.name)) or {})
+    monkeypatch.setattr(recipe, "_print_budget", lambda cfg, data, log: None)
+    return out
+
+
+def test_a_finished_later_network_skips_the_steps_before_it(tmp_path, calls, generated):
+    # As when run_ft1 is a `binsight keep` copy restored on a fresh machine: the first network is not
+    # trained again, and only the scenes the next fine-tune needs are generated.
     cfg = load_config(None, ["recipe.train_scenes=4", "recipe.test_scenes=2",
                              "recipe.fine_tunes=[{train_scenes: 6, keypoint_epochs: 1},"
                              " {train_scenes: 8, keypoint_epochs: 1}]"])
     _checkpoint(tmp_path / "run_ft1", finished=True, card=False)
-    monkeypatch.setattr(recipe, "_print_budget", lambda cfg, data, log: None)
     recipe.run_recipe(cfg, tmp_path, log=lambda *_: None)
     assert generated == [("test", 2), ("train_pbr", 8)]
     assert calls == [("export", "run_ft1"), ("train", "run_ft2", False, "run_ft1"), ("export", "run_ft2"),
                      ("validate", "run_ft2")]
 
 
-def test_a_restored_first_network_is_only_exported_and_tested(tmp_path, calls, monkeypatch):
+def test_a_restored_first_network_is_only_exported_and_tested(tmp_path, calls, generated):
     # bench_parts on a fresh machine: a part's kept network restored into OUT/run; no training scenes.
-    generated: list[tuple[str, int]] = []
-    monkeypatch.setattr(recipe, "generate", lambda cfg, data, split, preview=False:
-                        generated.append((split, cfg.generate.scenes)))
-    import binsight.validate.run
-
-    monkeypatch.setattr(binsight.validate.run, "validate", lambda cfg, data, run, report, split, baselines:
-                        calls.append(("validate", run.name)) or {})
     cfg = load_config(None, ["recipe.train_scenes=4", "recipe.test_scenes=2"])
     _checkpoint(tmp_path / "run", finished=True, card=False)
-    monkeypatch.setattr(recipe, "_print_budget", lambda cfg, data, log: None)
     recipe.run_recipe(cfg, tmp_path, log=lambda *_: None)
     assert generated == [("test", 2)]
     assert calls == [("export", "run"), ("validate", "run")]
