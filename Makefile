@@ -6,7 +6,8 @@ VENV    := .venv
 PY      := $(VENV)/bin/python
 STAMPS  := $(VENV)/.stamps
 # Shared libraries the bpy wheel links against (Blender as a module, headless).
-DEB_PKGS := libx11-6 libxrender1 libxfixes3 libxi6 libxkbcommon0 libxext6 libsm6 libgl1
+# chromium: the test that opens the validation report in a real browser.
+DEB_PKGS := libx11-6 libxrender1 libxfixes3 libxi6 libxkbcommon0 libxext6 libsm6 libgl1 chromium
 DEB_BENCH := libusb-1.0-0
 RUST_SRC := $(shell find rust_core/src -name '*.rs') Cargo.toml rust_core/Cargo.toml
 

@@ -368,5 +368,19 @@ def evaluate_scene(
 ) -> SceneEvaluation:
     """Errors, matches and the correct-detection rate (error < fraction * diameter) of one scene."""
 
+def error_matrix(
+    R_est: _Array,
+    t_est: _Array,
+    R_gt: _Array,
+    t_gt: _Array,
+    model_points: _Array,
+    symmetries: _Sym = None,
+    error_type: str = "mssd",
+    cap: float = ...,
+    K: _Array | None = None,
+) -> _F64:
+    """(E, G) errors of every estimate against every ground truth ("mssd", "mspd" in px with K, or
+    "add", "adi", "add_sym"), inf where not below cap."""
+
 def precision_recall(scores: _Array, tp: _Array, n_gt: int) -> PrecisionRecall:
     """The precision-recall curve over pooled estimates, and its average precision."""

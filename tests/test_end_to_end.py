@@ -74,6 +74,27 @@ def test_fit_runs_the_recipe_prints_its_budget_writes_bop_results_and_the_oracle
     assert "By how the part lies" in html
 
 
+def test_the_bop_protocol_figures_are_those_of_the_results_file_and_the_oracles_are_high(fitted):
+    from binsight.estimate.part import load_object
+    from binsight.evaluate.bop_protocol import Part, score_results
+
+    out, r = fitted
+    assert r.returncode == 0, r.stderr[-3000:]
+    summary = json.loads((out / "report" / "summary.json").read_text())
+    bop = summary["bop"]
+    assert set(bop) == set(summary["methods"])
+    assert len({(b["targets"], b["images"]) for b in bop.values()}) == 1  # the same targets for every method
+    obj = load_object(out / "data", 1, np.zeros((0, 3)), "auto")
+    rows = bop_io.read_results_csv(out / "report" / summary["results_file"])
+    again = score_results(out / "data", "test", rows, {1: Part(obj.points, obj.diameter, obj.symmetries,
+                                                               obj.error_type)})[1]
+    for k in ("targets", "ar_mssd", "ar_mspd", "recall_add"):
+        assert again[k] == pytest.approx(bop["ours"][k])
+    # every part >= 10% visible in an image is a target there, also those hidden in most views
+    assert bop["oracle"]["recall_add"] >= 0.6 and bop["oracle"]["ar_mssd"] >= bop["ours"]["ar_mssd"]
+    assert "BOP protocol" in (out / "report" / "index.html").read_text()
+
+
 def _estimate(*args: str) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-m", "binsight.cli.main", "estimate",
                            "--config", str(REPO / "configs" / "ci_e2e.yaml"), *args],

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from binsight.evaluate.scoring import OBJECT_COLUMNS, Judge, Tally, Truth, objects_csv, score_scene
 from binsight.pose.fusion import Estimate
@@ -99,3 +100,29 @@ def test_a_gear_upside_down_is_wrong_and_turned_by_whole_teeth_right():
     upside_down, five = rotation([1, 0, 0], np.pi), rotation([0, 0, 1], 5 * tooth)
     assert not matched(upside_down, "add_sym") and matched(five, "add_sym")
     assert matched(upside_down, "adi")
+
+
+def test_the_calibrated_score_is_the_monotone_fit_of_outcomes_and_keeps_the_ranking():
+    from binsight.estimate.calibration import calibrated
+    from binsight.evaluate.scoring import calibration
+
+    cal = calibration([0.1, 0.2, 0.3, 0.4, 0.5, 0.6], [False, False, True, False, True, True])
+    assert cal["confidence"] == pytest.approx([0.15, 0.35, 0.55]) and cal["probability"] == [0.0, 0.5, 1.0]
+    assert calibrated(0.35, cal) == pytest.approx(0.5, abs=1e-5)
+    ranked = [calibrated(c, cal) for c in (0.01, 0.1, 0.15, 0.3, 0.35, 0.5, 0.58, 0.6, 0.99)]
+    assert ranked == sorted(ranked) and len(set(ranked)) == len(ranked) and ranked[0] >= 0 and ranked[-1] <= 1
+    assert calibrated(0.42, None) == 0.42  # no calibration: the confidence itself
+
+
+def test_estimates_called_p_likely_are_correct_about_p_of_the_time():
+    from binsight.estimate.calibration import calibrated
+    from binsight.evaluate.scoring import calibration
+
+    rng = np.random.default_rng(5)
+    conf = rng.uniform(0, 1, 4000)
+    correct = rng.uniform(0, 1, 4000) < conf**3  # a confidence that ranks well but is not a probability
+    cal = calibration(conf[:2000].tolist(), correct[:2000].tolist())
+    p = np.array([calibrated(c, cal) for c in conf[2000:]])
+    for lo in (0.0, 0.25, 0.5, 0.75):  # on held-out estimates
+        sel = (p >= lo) & (p < lo + 0.25)
+        assert abs(correct[2000:][sel].mean() - p[sel].mean()) < 0.06

@@ -36,7 +36,7 @@ def estimate_scene_folder(cfg: Config, run: Path, scene: Path, out: Path, data: 
     split = scene.resolve().parent.name
     name = bop_io.dataset_name(data, vc.bop_dataset)
     results = out / bop_io.results_filename(vc.bop_method, name, split)
-    rows = [{"scene_id": capture.scene_id, "im_id": view.im_id, "obj_id": p.obj_id, "score": p.confidence,
+    rows = [{"scene_id": capture.scene_id, "im_id": view.im_id, "obj_id": p.obj_id, "score": p.probability,
              "R": view.R_w2c @ p.R_m2w, "t": view.R_w2c @ p.t_m2w + view.t_w2c,
              "time": seconds / len(capture.views)} for p in poses for view in capture.views]
     doc = {"scene": str(scene.resolve()), "run": str(Path(run).resolve()), "method": method,

@@ -20,6 +20,7 @@ import numpy as np
 import rust_core
 from binsight.cad.twins import near_symmetry_twins
 from binsight.config.validate import ValidateConfig
+from binsight.estimate.calibration import calibrated
 from binsight.estimate.part import ObjectModel, load_run_object
 from binsight.io.bop_scene import Capture
 from binsight.io.errors import BinsightError
@@ -54,13 +55,15 @@ class PoseEstimate:
     R_m2w: np.ndarray
     t_m2w: np.ndarray
     confidence: float
+    probability: float  # that it is correct, as validation measured it (evaluate/scoring.py calibration)
     decision: str
     keypoint_uncertainty: np.ndarray
     views: list[int]
 
     def to_json(self) -> dict[str, Any]:
         return {"obj_id": self.obj_id, "R_m2w": self.R_m2w.reshape(-1).tolist(), "t_m2w": self.t_m2w.tolist(),
-                "confidence": self.confidence, "decision": self.decision,
+                "confidence": self.confidence, "probability": self.probability,
+                "decision": self.decision,
                 "keypoint_uncertainty": [None if np.isnan(u) else float(u) for u in self.keypoint_uncertainty],
                 "views": self.views}
 
@@ -125,6 +128,7 @@ class Estimator:
         self.twins = twins if len(twins) else None
         self.surface = Surface.of(obj.mesh, vc.recrop.surface_points)
         self.thresholds = card_thresholds(predictor.card, vc) if predictor is not None else Thresholds(None, 0.0)
+        self.calibration = predictor.card.get("calibration") if predictor is not None else None
         # Seconds per stage over every call so far (bench/bench_estimate.py reads and resets it).
         self.seconds: dict[str, float] = {}
 
@@ -218,7 +222,8 @@ class Estimator:
             got = rust_core.keypoint_uncertainty(capture.cameras(), dets.items, e.detections, kp @ e.R.T + e.t,
                                                  np.arange(len(kp)))
             u = np.where(np.asarray(got["n_views"]) > 0, np.asarray(got["u"], float), np.nan)
-        return PoseEstimate(self.obj.obj_id, e.R, e.t, e.confidence, self.thresholds.decide(e.confidence), u,
+        return PoseEstimate(self.obj.obj_id, e.R, e.t, e.confidence, calibrated(e.confidence, self.calibration),
+                            self.thresholds.decide(e.confidence), u,
                             [capture.views[v].im_id for v in e.views])
 
     def _recropped(self, capture: Capture, n: int, cams: list[dict], sub: list[dict],

@@ -5,9 +5,11 @@ mean errors of the correct detections, and the pooled precision-recall curve."""
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from itertools import pairwise
 from typing import Any
 
 import numpy as np
+from scipy.optimize import isotonic_regression
 
 import rust_core
 from binsight.cad.rest import RESTS
@@ -197,3 +199,17 @@ def operating_point(pr: dict | None, target: float) -> dict | None:
         return None
     i = ok[np.argmax(r[ok])]
     return {"threshold": float(t[i]), "precision": float(p[i]), "recall": float(r[i])}
+
+
+def calibration(scores: list[float], tp: list[bool]) -> dict | None:
+    """P(correct | confidence) from pooled estimates and their outcomes: the monotone fit of the outcomes
+    (isotonic regression), one knot per step at its mean confidence; None under two estimates."""
+    if len(scores) < 2:
+        return None
+    order = np.argsort(scores, kind="stable")
+    s, y = np.asarray(scores, float)[order], np.asarray(tp, float)[order]
+    fit = isotonic_regression(y).x
+    edges = np.r_[0, np.nonzero(np.diff(fit))[0] + 1, len(fit)]
+    return {"confidence": [float(s[a:b].mean()) for a, b in pairwise(edges)],
+            "probability": [float(fit[a]) for a in edges[:-1]], "estimates": len(s)}
+

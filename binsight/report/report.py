@@ -147,6 +147,27 @@ def sheet_html(sheet: str, views: list[str], counts: dict[str, int]) -> str:
     return f'<p>{sheet}: {legend or "no estimates"}<br><a href="{views[0]}"><img src="{sheet}"></a><br>{links}</p>'
 
 
+def bop_html(summary: dict, ms: list[str]) -> str:
+    """BOP's per-image protocol (binsight/evaluate/bop_protocol.py) beside the table above."""
+    bop = summary.get("bop") or {}
+    ms = [m for m in ms if m in bop]
+    if not ms:
+        return ""
+    n = bop[ms[0]]
+    rows = "".join(f"<tr><th>{label}</th>" + "".join(f"<td>{fmt(bop[m][key])}</td>" for m in ms) + "</tr>"
+                   for label, key, fmt in (("AR<sub>MSSD</sub>", "ar_mssd", lambda v: f"{v:.3f}"),
+                                           ("AR<sub>MSPD</sub>", "ar_mspd", lambda v: f"{v:.3f}"),
+                                           ("recall at 0.1 d", "recall_add", lambda v: f"{100 * v:.1f}%")))
+    return (f"<h2>BOP protocol</h2><p>As bop_toolkit's eval_bop19_pose.py scores the results CSV: per image, every "
+            f"instance at least 10% visible in that image is a target ({n['targets']} in {n['images']} images), "
+            "the image's top estimates by score (as many as it has targets) are matched, and recall is averaged over "
+            "MSSD 0.05-0.5 d and MSPD 5-50 px (at 640 px width). The table above counts each object once per scene, "
+            "and only those visible in most views; here a part counts once per image that sees 10% of it, so parts "
+            "deep in the pile and at the image border weigh in. Recall at 0.1 d uses the table's error. VSD, which "
+            "needs a renderer, is left out.</p>"
+            f"<table><tr><th></th>{''.join(f'<th>{LABELS[m]}</th>' for m in ms)}</tr>{rows}</table>")
+
+
 def write_report(out: Path, summary: dict, tallies, scenes, data: Path, split: str, n_views: int, obj,
                  n_sheets: int) -> Path:
     figs = [pr_figure(summary, out), uncertainty_figure(tallies, out), time_figure(summary, out)]
@@ -213,6 +234,7 @@ method {'ends with' if summary['depth_refine'] else 'without'} the depth refinem
 <p>green: correct; yellow: closest estimate within the coarse threshold; red: wrong or missed. Errors are the mean
 translation and rotation errors (symmetry-aware) of each class; each evaluated object's outcome and errors, per
 method: <a href="objects.csv">objects.csv</a>.</p>
+{bop_html(summary, ms)}
 {rest_html}
 {''.join(f'<p><img src="{f}"></p>' for f in figs)}
 <h2>Scenes ({method}; outline colour = outcome)</h2>

@@ -20,10 +20,12 @@ from tqdm import tqdm
 from binsight.cad.rest import RESTS, principal_axes, rests
 from binsight.config.schema import Config
 from binsight.config.validate import ValidateConfig
+from binsight.estimate.calibration import calibrated
 from binsight.estimate.estimator import Detections, Estimator
 from binsight.estimate.part import ObjectModel, load_object
+from binsight.evaluate import bop_protocol
 from binsight.evaluate.oracle import oracle_detections
-from binsight.evaluate.scoring import Judge, Tally, Truth, objects_csv, operating_point, score_scene
+from binsight.evaluate.scoring import Judge, Tally, Truth, calibration, objects_csv, operating_point, score_scene
 from binsight.io import atomic
 from binsight.io import bop as bop_io
 from binsight.io.bop_scene import IDEAL_DEPTH_MISSING, TestScene, load_scene, scene_dirs
@@ -85,6 +87,7 @@ class Totals:
     rows: list[dict] = field(default_factory=list)
     scenes: list[SceneOutcome] = field(default_factory=list)
     n_objects: int = 0
+    bop: dict[str, bop_protocol.BopTally] = field(default_factory=dict)  # BOP's per-image protocol
 
 
 def _views_curve(cfg_curve: list[int], n: int) -> list[int]:
@@ -110,6 +113,7 @@ def validate(cfg: Config, data: str | Path, run: str | Path | None, out: str | P
         got = estimate_scene(ctx, scene, seen)
         t0 = time.time()
         outcomes = score_estimates(ctx, scene, got, totals)
+        bop_figures(ctx, scene, seen, got, totals.bop)
         got.seconds["evaluation"] = time.time() - t0
         for k, sec in got.seconds.items():
             totals.stage[k] = totals.stage.get(k, 0.0) + sec
@@ -118,12 +122,15 @@ def validate(cfg: Config, data: str | Path, run: str | Path | None, out: str | P
     summary = _summary(ctx, totals, split, len(dirs), n_views)
     if "ours" in ctx.methods:
         summary["thresholds"] = thresholds(summary["methods"]["ours"], vc, data, split, len(dirs))
+        summary["calibration"] = calibration(totals.tallies["ours"].scores, totals.tallies["ours"].tp)
         if vc.write_thresholds:
-            write_thresholds(Path(run), summary["thresholds"])
+            write_thresholds(Path(run), summary["thresholds"], summary["calibration"])
     if not oracle_only:
         name = bop_io.dataset_name(data, vc.bop_dataset)
         summary["results_file"] = bop_io.results_filename(vc.bop_method, name, split)
-        bop_io.write_results_csv(out / summary["results_file"], totals.rows)
+        cal = summary.get("calibration")
+        bop_io.write_results_csv(out / summary["results_file"],
+                                 [{**r, "score": calibrated(r["score"], cal)} for r in totals.rows])
     atomic.write_json(out / "summary.json", summary)
     atomic.write_text(out / "objects.csv", objects_csv(totals.tallies))
     from binsight.report.report import write_report
@@ -146,11 +153,11 @@ def thresholds(ours: dict, vc: ValidateConfig, data: Path, split: str, n_scenes:
             "from": {"data": str(data.resolve()), "split": split, "scenes": n_scenes, "objects": ours["n_gt"]}}
 
 
-def write_thresholds(run: Path, th: dict) -> None:
-    """The thresholds into RUN/model_card.json, which `binsight estimate` reads."""
+def write_thresholds(run: Path, th: dict, cal: dict | None = None) -> None:
+    """The thresholds and the confidence's calibration into RUN/model_card.json, which `binsight estimate` reads."""
     card_path = run / "model_card.json"
     card = json.loads(card_path.read_text())
-    card["thresholds"] = th
+    card["thresholds"], card["calibration"] = th, cal
     atomic.write_json(card_path, card)
 
 
@@ -288,6 +295,26 @@ def score_estimates(ctx: Context, scene: TestScene, got: SceneEstimates, totals:
             for m in ("ours", "pose_fusion", "ppf", "oracle") if m in got.estimates}
 
 
+def bop_figures(ctx: Context, scene: TestScene, seen: TestScene, got: SceneEstimates,
+                tallies: dict[str, bop_protocol.BopTally]) -> None:
+    """Every method's estimates scored per image as BOP's protocol does, each in the camera frame the
+    method believed (as the results CSV has them) against the image's ground truth."""
+    obj = ctx.obj
+    part = bop_protocol.Part(obj.points, obj.diameter, obj.symmetries, obj.error_type)
+    sel = scene.obj_ids == obj.obj_id
+    per_view = {m: dict.fromkeys(range(len(scene.views)), e) for m, e in got.estimates.items()}
+    if got.single_view:
+        per_view["single_view"] = got.single_view
+    for m, views in per_view.items():
+        tally = tallies.setdefault(m, bop_protocol.BopTally())
+        for v, est in views.items():
+            view = seen.views[v]
+            R = np.array([view.R_w2c @ e.R for e in est]).reshape(-1, 3, 3)
+            t = np.array([view.R_w2c @ e.t + view.t_w2c for e in est]).reshape(-1, 3)
+            bop_protocol.add_image(tally, part, R, t, np.array([e.confidence for e in est]), scene.R_m2c[v][sel],
+                                   scene.t_m2c[v][sel], scene.visib[v][sel], view.K, scene.width)
+
+
 def result_rows(scene: TestScene, got: SceneEstimates, obj_id: int) -> list[dict]:
     """Ours' estimates as BOP results rows, one per estimate and image, in each image's camera frame;
     without ours (views without camera poses), each view's single-view estimates on its image.
@@ -318,6 +345,7 @@ def _summary(ctx: Context, totals: Totals, split: str, n_scenes: int, n_views: i
         "camera_error": vc.camera_error.model_dump() if vc.camera_error.active else None,
         "evaluated_objects": totals.n_objects,
         "methods": {m: totals.tallies[m].summary() for m in ctx.methods},
+        "bop": {m: totals.bop[m].summary() for m in ctx.methods if m in totals.bop},
         "views_curve": {str(n): t.summary()["correct_detection_rate"] for n, t in sorted(totals.curve.items())},
         "seconds": totals.stage,
     }
@@ -343,7 +371,19 @@ def format_table(summary: dict) -> str:
     error = ERROR_LABELS.get(summary["error"], summary["error"])
     return (f"correct-detection rate (< {error} 0.1 d), {summary['evaluated_objects']} objects "
             f"in {summary['scenes']} scenes\n{head}\n{line}\n{err_line}\n{ap}{rest_table(summary, ms)}"
-            f"{threshold_line(summary.get('thresholds'))}")
+            f"{threshold_line(summary.get('thresholds'))}{bop_line(summary)}")
+
+
+def bop_line(summary: dict) -> str:
+    """BOP's per-image protocol beside the table (binsight/evaluate/bop_protocol.py)."""
+    bop = summary.get("bop") or {}
+    if not bop:
+        return ""
+    cells = [f"{LABELS[m]} {b['ar_mssd']:.3f}/{b['ar_mspd']:.3f}/{100 * b['recall_add']:.1f}%"
+             for m in METHODS if (b := bop.get(m))]
+    n = next(iter(bop.values()))
+    return (f"\nBOP protocol ({n['targets']} targets >= 10% visible in {n['images']} images), AR_MSSD/AR_MSPD/recall "
+            "at 0.1 d: " + "; ".join(cells))
 
 
 def threshold_line(th: dict | None) -> str:

@@ -4,7 +4,8 @@
 //! - [`pose`]: multi-view keypoint fusion, association, RANSAC, ICP, the per-scene pipeline and
 //!   its confidence score.
 //! - [`refine`]: poses polished against each view's sensor depth and image edges.
-//! - [`metrics`]: BOP pose errors, matching and precision-recall.
+//! - [`metrics`]: BOP pose errors, matching and precision-recall; [`error_matrix`]: the
+//!   capped estimate × ground-truth errors (MSSD, MSPD, ADD) of BOP's protocol.
 //!
 //! The bindings (`python`) depend on these modules, never the reverse.
 
@@ -12,6 +13,7 @@
 #![warn(clippy::too_many_lines)]
 
 pub mod error;
+pub mod error_matrix;
 pub mod geom;
 pub mod metrics;
 pub mod panic_guard;

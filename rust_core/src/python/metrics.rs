@@ -1,6 +1,7 @@
 //! Bindings of the evaluation: pose errors, matching and precision-recall.
 
-use super::convert::{err, f64_array, finite, pose_of, pts, to_py, vec1};
+use super::convert::{err, f64_array, finite, mat3, pose_of, pts, to_py, vec1};
+use crate::error_matrix::{error_matrix as matrix, MatrixError};
 use crate::geom::transform::{check_pose, Pose};
 use crate::metrics::{self, ErrorType};
 use nalgebra::{Matrix3, Vector3};
@@ -161,6 +162,44 @@ pub(super) fn evaluate_scene<'py>(
         let th = vec![correct_fraction * diameter; gt.len()];
         let m = metrics::match_poses(&s, &errors, &th).map_err(to_py)?;
         scene_result(py, &errors, &m, gt.len())
+    })
+}
+
+/// (E, G) errors of every estimate against every ground truth, ∞ where not below `cap`:
+/// "mssd", "mspd" (pixels, needs `K`) or a table error ("add", "adi", "add_sym").
+#[pyfunction]
+#[pyo3(signature = (R_est, t_est, R_gt, t_gt, model_points, symmetries=None, error_type="mssd", cap=f64::INFINITY, K=None))]
+#[allow(non_snake_case, clippy::too_many_arguments)]
+pub(super) fn error_matrix<'py>(
+    py: Python<'py>,
+    R_est: &Bound<'py, PyAny>,
+    t_est: &Bound<'py, PyAny>,
+    R_gt: &Bound<'py, PyAny>,
+    t_gt: &Bound<'py, PyAny>,
+    model_points: &Bound<'py, PyAny>,
+    symmetries: Option<&Bound<'py, PyAny>>,
+    error_type: &str,
+    cap: f64,
+    K: Option<&Bound<'py, PyAny>>,
+) -> PyResult<Bound<'py, PyAny>> {
+    super::guard::guarded("error_matrix", || {
+        let est = poses_of(R_est, t_est, "est")?;
+        let gt = poses_of(R_gt, t_gt, "gt")?;
+        let p = pts(model_points, "model_points")?;
+        let syms = super::convert::symmetries(symmetries, metrics::DEFAULT_SYM_DISC_STEP)?;
+        let kind = match (error_type, K) {
+            ("mssd", _) => MatrixError::Mssd,
+            ("mspd", Some(k)) => MatrixError::Mspd(mat3(k, "K")?),
+            ("mspd", None) => return Err(err("K: mspd needs the camera intrinsics")),
+            (t, _) => MatrixError::Table(t.parse().map_err(to_py)?),
+        };
+        let m = py
+            .detach(|| matrix(kind, &est, &gt, &p, &syms, cap))
+            .map_err(to_py)?;
+        let flat: Vec<f64> = m.iter().flatten().copied().collect();
+        Ok(PyArray1::from_vec(py, flat)
+            .reshape([est.len(), gt.len()])?
+            .into_any())
     })
 }
 

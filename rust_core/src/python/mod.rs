@@ -36,6 +36,7 @@ fn rust_core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(metrics::pose_errors, m)?)?;
     m.add_function(wrap_pyfunction!(metrics::match_poses, m)?)?;
     m.add_function(wrap_pyfunction!(metrics::evaluate_scene, m)?)?;
+    m.add_function(wrap_pyfunction!(metrics::error_matrix, m)?)?;
     m.add_function(wrap_pyfunction!(metrics::precision_recall, m)?)?;
     Ok(())
 }
