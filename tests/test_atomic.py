@@ -48,3 +48,21 @@ def test_a_failed_write_leaves_nothing(tmp_path):
     with pytest.raises(TypeError):
         atomic.write_bytes(tmp_path / "y.bin", "not bytes")  # type: ignore[arg-type]
     assert list(tmp_path.iterdir()) == []
+
+
+def test_a_folder_of_someone_elses_files_is_never_replaced_but_an_earlier_output_is(tmp_path):
+    from binsight.io.errors import BinsightError
+
+    theirs = tmp_path / "theirs"
+    theirs.mkdir()
+    (theirs / "notes.txt").write_text("keep me")
+    with pytest.raises(BinsightError, match="summary.json"), atomic.staged_dir(theirs, mine="summary.json") as t:
+        (t / "summary.json").write_text("{}")
+    assert (theirs / "notes.txt").read_text() == "keep me" and not (theirs / "summary.json").exists()
+    (tmp_path / "empty").mkdir()
+    for final in (tmp_path / "empty", tmp_path / "new", theirs):
+        if final == theirs:
+            (theirs / "summary.json").write_text("{}")  # now an earlier output of the command
+        with atomic.staged_dir(final, mine="summary.json") as t:
+            (t / "summary.json").write_text('{"v": 2}')
+        assert sorted(p.name for p in final.iterdir()) == ["summary.json"]

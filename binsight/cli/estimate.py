@@ -47,7 +47,7 @@ def estimate_scene_folder(cfg: Config, run: Path, scene: Path, out: Path, data: 
            "estimates": [p.to_json() for p in poses]}
     verts, faces = np.asarray(estimator.obj.mesh.vertices), np.asarray(estimator.obj.mesh.faces)
     drawn = [(p.R_m2w, p.t_m2w, p.decision) for p in poses]
-    with atomic.staged_dir(out) as tmp:  # all of OUT or nothing: it replaces an earlier OUT in one rename
+    with atomic.staged_dir(out, mine="poses.json") as tmp:  # all of OUT or nothing, replacing an earlier OUT
         bop_io.write_results_csv(tmp / results.name, rows)
         atomic.write_json(tmp / "poses.json", doc)
         for v, view in enumerate(capture.views):

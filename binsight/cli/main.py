@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import errno
 import sys
 from collections.abc import Callable
 from pathlib import Path
@@ -294,6 +295,10 @@ EXAMPLES = {
 }
 
 
+# The machine, not the input, refused: out of disk or quota, a read-only disk, no permission, no descriptors.
+REFUSED = {errno.ENOSPC, errno.EDQUOT, errno.EROFS, errno.EACCES, errno.EPERM, errno.EMFILE, errno.ENFILE}
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -309,6 +314,13 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"binsight {args.command}: interrupted", file=sys.stderr)
         return 130
+    except OSError as e:
+        if e.errno not in REFUSED:
+            raise
+        where = f"{e.filename}: " if e.filename else ""
+        print(f"binsight {args.command}: error: {where}{e.strerror}; free it and run the command again (finished "
+              "steps and scenes are kept, nothing was left half-written)", file=sys.stderr)
+        return 4
 
 
 if __name__ == "__main__":

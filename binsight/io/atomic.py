@@ -12,6 +12,8 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
+from binsight.io.errors import BinsightError
+
 
 def umask() -> int:
     """The process's umask, read without changing it (os.umask would, for every thread at once)."""
@@ -37,9 +39,11 @@ def write_bytes(path: str | Path, data: bytes) -> None:
             f.flush()
             os.fsync(f.fileno())
         os.replace(tmp, path)
-    except BaseException:
+    except BaseException as e:
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)
+        if isinstance(e, OSError) and e.filename is None:
+            e.filename = str(path)  # a failed write names its file (disk full, quota)
         raise
 
 
@@ -51,13 +55,24 @@ def write_json(path: str | Path, obj: Any) -> None:
     write_text(path, json.dumps(obj, indent=2, sort_keys=False) + "\n")
 
 
+def check_replaceable(final: Path, mine: str) -> None:
+    """Refuses a non-empty `final` without `mine`: another's folder, which replacing would delete."""
+    if final.is_dir() and any(final.iterdir()) and not (final / mine).exists():
+        raise BinsightError(f"holds files that are not an earlier output of this command (no {mine}); the "
+                            "output folder is replaced as a whole: give a new or empty folder", file=final)
+
+
 @contextlib.contextmanager
-def staged_dir(final: str | Path) -> Iterator[Path]:
+def staged_dir(final: str | Path, mine: str | None = None) -> Iterator[Path]:
     """Yields a temporary sibling folder; on success it replaces `final` in one rename.
 
-    On any exception the temporary folder is removed and `final` is left as it was.
+    On any exception the temporary folder is removed and `final` is left as it was. With `mine` (the
+    file every earlier output of the command holds), a non-empty `final` without it is refused: it is
+    someone else's folder, and replacing it would delete their files.
     """
     final = Path(final)
+    if mine:
+        check_replaceable(final, mine)
     final.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{final.name}.", suffix=".partial", dir=final.parent))
     try:
@@ -72,6 +87,8 @@ def staged_dir(final: str | Path) -> Iterator[Path]:
             shutil.rmtree(old, ignore_errors=True)
         else:
             os.replace(tmp, final)
-    except BaseException:
+    except BaseException as e:
         shutil.rmtree(tmp, ignore_errors=True)
+        if isinstance(e, OSError) and e.filename and str(e.filename).startswith(str(tmp)):
+            e.filename = str(final) + str(e.filename)[len(str(tmp)):]  # the file as it would have been named
         raise

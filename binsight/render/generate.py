@@ -7,6 +7,7 @@ complete scenes, and a larger --scenes extends the dataset.
 
 from __future__ import annotations
 
+import errno
 import json
 import math
 import os
@@ -140,6 +141,8 @@ def run_blender(job: dict, job_dir: Path, log_path: Path) -> dict:
         )
     result_path = job_dir / "result.json"
     if r.returncode != 0 or not result_path.exists():
+        if shutil.disk_usage(job_dir).free < 64 * 2**20:  # Blender's own writes ran out of disk: say so, not its log
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(job_dir))
         tail = log_path.read_text()[-2000:]
         raise RuntimeError(f"Blender worker failed (exit {r.returncode}); log tail:\n{tail}")
     return json.loads(result_path.read_text())

@@ -105,7 +105,7 @@ def validate(cfg: Config, data: str | Path, run: str | Path | None, out: str | P
     dirs = _scene_dirs(data, split, vc)
     _single_view_without_poses(ctx, dirs, log)
     _no_oracle_without_masks(ctx, dirs, log)
-    out.mkdir(parents=True, exist_ok=True)
+    atomic.check_replaceable(out, "summary.json")  # before the long run, not after it
     totals = Totals({m: Tally() for m in ctx.methods})
     for sd in tqdm(dirs, desc=f"validate {split}", unit="scene"):
         scene = load_scene(sd, n_views, ideal_depth=vc.depth == "ideal", require_pose="ours" in ctx.methods)
@@ -125,17 +125,18 @@ def validate(cfg: Config, data: str | Path, run: str | Path | None, out: str | P
         summary["calibration"] = calibration(totals.tallies["ours"].scores, totals.tallies["ours"].tp)
         if vc.write_thresholds:
             write_thresholds(Path(run), summary["thresholds"], summary["calibration"])
-    if not oracle_only:
-        name = bop_io.dataset_name(data, vc.bop_dataset)
-        summary["results_file"] = bop_io.results_filename(vc.bop_method, name, split)
-        cal = summary.get("calibration")
-        bop_io.write_results_csv(out / summary["results_file"],
-                                 [{**r, "score": calibrated(r["score"], cal)} for r in totals.rows])
-    atomic.write_json(out / "summary.json", summary)
-    atomic.write_text(out / "objects.csv", objects_csv(totals.tallies))
     from binsight.report.report import write_report
 
-    write_report(out, summary, totals.tallies, totals.scenes, data, split, n_views, ctx.obj, vc.report_scenes)
+    with atomic.staged_dir(out, mine="summary.json") as tmp:  # the whole report or none of it (disk full)
+        if not oracle_only:
+            name = bop_io.dataset_name(data, vc.bop_dataset)
+            summary["results_file"] = bop_io.results_filename(vc.bop_method, name, split)
+            cal = summary.get("calibration")
+            bop_io.write_results_csv(tmp / summary["results_file"],
+                                     [{**r, "score": calibrated(r["score"], cal)} for r in totals.rows])
+        atomic.write_json(tmp / "summary.json", summary)
+        atomic.write_text(tmp / "objects.csv", objects_csv(totals.tallies))
+        write_report(tmp, summary, totals.tallies, totals.scenes, data, split, n_views, ctx.obj, vc.report_scenes)
     log(format_table(summary))
     log(f"report: {out / 'index.html'}")
     return summary
