@@ -1,6 +1,8 @@
 """BOP files written by binsight.io.bop read back with identical values; broken files are refused
 naming the file and the field; a whole scene folder is checked for agreeing files."""
 
+import shutil
+
 import numpy as np
 import pytest
 
@@ -136,6 +138,8 @@ def _scene(tmp_path, rng, size=(16, 12)):
     cams, gt = _cams(rng), _gt(rng)
     bop_io.write_scene_camera(sc / "scene_camera.json", cams)
     bop_io.write_scene_gt(sc / "scene_gt.json", gt)
+    entry = _info(rng)[0][0]
+    bop_io.write_scene_gt_info(sc / "scene_gt_info.json", {i: [entry] * len(g) for i, g in gt.items()})
     w, h = size
     for im_id in cams:
         bop_io.write_rgb(bop_io.rgb_path(sc, im_id, ".png"), np.zeros((h, w, 3), np.uint8))
@@ -164,6 +168,16 @@ def test_a_missing_mask_is_refused_naming_it(tmp_path, rng):
     sc = _scene(tmp_path, rng)
     bop_io.mask_path(sc, 3, 0, False).unlink()
     with pytest.raises(BinsightError, match="000003_000000.png.*not found"):
+        check_scene(sc)
+
+
+def test_mask_and_ideal_depth_folders_are_optional_as_in_bop_but_gt_info_is_not(tmp_path, rng):
+    sc = _scene(tmp_path, rng)
+    for folder in ("mask", "mask_visib", "depth_gt"):
+        shutil.rmtree(sc / folder)
+    assert check_scene(sc).n_gt == 12
+    (sc / "scene_gt_info.json").unlink()
+    with pytest.raises(BinsightError, match="scene_gt_info.json.*not found"):
         check_scene(sc)
 
 

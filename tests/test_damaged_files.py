@@ -51,3 +51,30 @@ def test_a_truncated_model_ply_is_refused_by_validate_naming_it(dataset, tmp_pat
     assert main(["validate", "--data", str(data), "--oracle-only", "--out", str(tmp_path / "r")]) == 2
     err = capsys.readouterr().err
     assert "obj_000001.ply" in err and "Traceback" not in err and not (tmp_path / "r").exists()
+
+
+@pytest.fixture(scope="module")
+def matrix_fixture(tmp_path_factory):
+    from damage_matrix import make_fixture
+
+    return make_fixture(tmp_path_factory.mktemp("matrix") / "fixture")
+
+
+def _sample():
+    """Every case of `check` (fast), and of the other commands each damage kind once."""
+    from damage_matrix import cases
+
+    seen, out = set(), []
+    for cmd, kind, dmg in cases():
+        if cmd == "check" or (cmd, dmg) not in seen:
+            seen.add((cmd, dmg))
+            out.append((cmd, kind, dmg))
+    return out
+
+
+@pytest.mark.parametrize("case", _sample(), ids=lambda c: "/".join(c))
+def test_the_damaged_file_matrix_case_exits_2_naming_the_file_with_nothing_written(matrix_fixture, tmp_path, case):
+    from damage_matrix import run_case
+
+    o = run_case(matrix_fixture, tmp_path / "case", *case)
+    assert o.handled, o.why

@@ -109,11 +109,15 @@ def network_detections(pred: dict, v: int, max_pixels: int, rng: np.random.Gener
     return out
 
 
-def card_thresholds(card: dict, vc: ValidateConfig) -> Thresholds:
+def card_thresholds(card: dict, vc: ValidateConfig, card_file: Path | None = None) -> Thresholds:
     """The decisions' thresholds a validation wrote into the run's model card; without one, nothing is
     accepted and review starts at validate.min_confidence."""
     t = card.get("thresholds") or {}
-    return Thresholds(t.get("accept"), float(t.get("review", vc.min_confidence)))
+    accept, review = t.get("accept"), t.get("review", vc.min_confidence)
+    for name, v in (("accept", accept), ("review", review)):
+        if v is not None and not (isinstance(v, int | float) and np.isfinite(v) and v >= 0):
+            raise BinsightError(f"expected a confidence >= 0, got {v!r}", file=card_file, field=f"thresholds.{name}")
+    return Thresholds(accept, float(review))
 
 
 class Estimator:
@@ -127,7 +131,9 @@ class Estimator:
             log(f"near-symmetry twins: {len(twins)} (180-degree turns within {vc.fusion.twin_max_fraction} x diameter)")
         self.twins = twins if len(twins) else None
         self.surface = Surface.of(obj.mesh, vc.recrop.surface_points)
-        self.thresholds = card_thresholds(predictor.card, vc) if predictor is not None else Thresholds(None, 0.0)
+        run = getattr(predictor, "run", None)
+        self.thresholds = (card_thresholds(predictor.card, vc, run and Path(run) / "model_card.json")
+                           if predictor is not None else Thresholds(None, 0.0))
         self.calibration = predictor.card.get("calibration") if predictor is not None else None
         # Seconds per stage over every call so far (bench/bench_estimate.py reads and resets it).
         self.seconds: dict[str, float] = {}
@@ -146,7 +152,8 @@ class Estimator:
         from binsight.infer.predictor import Predictor
 
         predictor = Predictor(Path(run), threads=vc.threads, det_threshold=vc.det_threshold)
-        return cls(predictor, load_run_object(Path(data), predictor.card, vc.error), vc, log)
+        obj = load_run_object(Path(data), predictor.card, vc.error, Path(run) / "model_card.json")
+        return cls(predictor, obj, vc, log)
 
     def estimate(self, capture: Capture, method: Method = "ours") -> list[PoseEstimate]:
         """The part's instances seen in `capture`, most confident first."""

@@ -37,8 +37,7 @@ def load_object(data: Path, obj_id: int, keypoints: np.ndarray | None, error_pre
         raise BinsightError(f"object {obj_id} not in models_info.json", file=data / "models" / "models_info.json")
     mesh = read_model(data / "models" / f"obj_{obj_id:06d}.ply")
     if keypoints is None:
-        kp_path = data / "models" / f"obj_{obj_id:06d}_keypoints.json"
-        keypoints = np.asarray(bop_io.read_json(kp_path)["keypoints"])
+        keypoints = bop_io.read_keypoints(bop_io.keypoints_path(data, obj_id))[0]
     pts, fi = trimesh.sample.sample_surface_even(mesh, 20_000, seed=0)
     normals = mesh.face_normals[fi]
     e = info[obj_id]
@@ -65,13 +64,14 @@ def auto_error_type(info: dict) -> str:
 
 
 
-def load_run_object(data: Path, card: dict, error_pref: str) -> ObjectModel:
+def load_run_object(data: Path, card: dict, error_pref: str, card_file: Path | None = None) -> ObjectModel:
     """The part of a run's model card, from DATA/models; a dataset of another part is refused (the card
     records the object id and the diameter the network was trained for)."""
     obj = load_object(data, int(card["obj_id"]), np.asarray(card["keypoints_mm"], float), error_pref)
     want = float(card["diameter_mm"])
     if abs(obj.diameter - want) > 1e-3 * max(want, 1.0):
-        raise BinsightError(f"the run was trained for another part: its model card's object {obj.obj_id} is "
-                            f"{want:.3f} mm across, this dataset's {obj.diameter:.3f} mm",
-                            file=data / "models" / "models_info.json", field=f"{obj.obj_id}.diameter")
+        info = data / "models" / "models_info.json"
+        raise BinsightError(f"the run was trained for another part: object {obj.obj_id} is {want:.3f} mm across "
+                            f"here and {obj.diameter:.3f} mm in {info}",
+                            file=card_file or info, field="diameter_mm" if card_file else f"{obj.obj_id}.diameter")
     return obj

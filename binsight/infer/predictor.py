@@ -118,6 +118,7 @@ class Predictor:
         """`det_threshold` overrides the model card's detector operating point."""
         run = Path(run)
         self.card = read_card(run)
+        self.run = run
         self.det_threshold = float(self.card["detector"]["threshold"] if det_threshold is None else det_threshold)
         self.kp = open_checked(run / self.card["keypoint_net"]["file"], self.card, "keypoints", threads)
         self.det = open_checked(run / self.card["detector"]["file"], self.card, "detector", threads)

@@ -293,6 +293,26 @@ def read_models_info(path: str | Path) -> dict[int, dict[str, Any]]:
 
 
 # --- results CSV -----------------------------------------------------------------------------------
+def keypoints_path(root: str | Path, obj_id: int) -> Path:
+    return Path(root) / "models" / f"obj_{obj_id:06d}_keypoints.json"
+
+
+def read_keypoints(path: str | Path) -> tuple[np.ndarray, int]:
+    """(K, 3) keypoints in mm (model frame) and the centre's index, from binsight's keypoints file."""
+    path = Path(path)
+    d = read_json(path)
+    try:
+        kps = np.asarray(d["keypoints"], np.float64)
+        center = int(d.get("center_index", len(kps) - 1))
+    except (KeyError, TypeError, ValueError, AttributeError) as e:
+        raise BinsightError(f"bad keypoints file: {e}", file=path, field="keypoints") from None
+    if kps.ndim != 2 or kps.shape[1] != 3 or len(kps) < 3 or not np.isfinite(kps).all():
+        raise BinsightError(f"expected (K >= 3, 3) finite keypoints, got {kps.shape}", file=path, field="keypoints")
+    if not 0 <= center < len(kps):
+        raise BinsightError(f"center_index {center} outside 0..{len(kps) - 1}", file=path, field="center_index")
+    return kps, center
+
+
 def dataset_name(root: str | Path, given: str | None = None, field: str = "validate.bop_dataset") -> str:
     """A dataset's name for bop_toolkit: `given`, else the folder's name in letters and digits; refused
     when the toolkit would misparse it ('_' and '-' separate the parts of a results file's name)."""

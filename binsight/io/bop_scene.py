@@ -125,7 +125,8 @@ class TestScene(Capture):
         return self.R_m2c[v], self.t_m2c[v]
 
     def mask_visib(self, v: int, gt: int) -> np.ndarray:
-        return bop_io.read_mask(bop_io.mask_path(self._folder(), self.views[v].im_id, gt, True))
+        path = bop_io.mask_path(self._folder(), self.views[v].im_id, gt, True)
+        return self._sized(bop_io.read_mask(path), path)
 
     def evaluated(self, obj_id: int, min_visib: float) -> np.ndarray:
         """Ground truths of obj_id visible >= min_visib in the majority of the chosen views."""
@@ -177,8 +178,15 @@ def load_scene(scene_dir: Path, n_views: int = 0, ideal_depth: bool = False, req
     gt = bop_io.read_scene_gt(scene_dir / "scene_gt.json")
     info = bop_io.read_scene_gt_info(scene_dir / "scene_gt_info.json")
     im_ids = [v.im_id for v in cap.views]
+    for path, d in ((scene_dir / "scene_gt.json", gt), (scene_dir / "scene_gt_info.json", info)):
+        if missing := [i for i in im_ids if i not in d]:
+            raise BinsightError(f"no entry for image {missing[0]} of scene_camera.json", file=path,
+                                field=str(missing[0]))
     first = gt[im_ids[0]]
     for im_id in im_ids:
+        if len(info[im_id]) != len(gt[im_id]):
+            raise BinsightError(f"{len(info[im_id])} entries but scene_gt.json has {len(gt[im_id])}",
+                                file=scene_dir / "scene_gt_info.json", field=str(im_id))
         same = len(gt[im_id]) == len(first) and all(
             a["obj_id"] == b["obj_id"] for a, b in zip(gt[im_id], first, strict=True)
         )

@@ -52,13 +52,15 @@ def check_eval_models(root: Path, obj_ids: list[int]) -> None:
 
 
 def _gt_info_agrees(sc: Path, gt: dict[int, list[dict[str, Any]]]) -> None:
+    """scene_gt_info.json (training and validation read visib_fract and the boxes) has each image's entries."""
     path = sc / "scene_gt_info.json"
     if not path.exists():
-        return
-    for im_id, entries in bop_io.read_scene_gt_info(path).items():
-        n = len(gt.get(im_id, []))
-        if len(entries) != n:
-            raise BinsightError(f"{len(entries)} entries but scene_gt.json has {n}", file=path, field=str(im_id))
+        raise BinsightError("file not found (bop_toolkit's calc_gt_info.py writes it from scene_gt.json)", file=path)
+    info = bop_io.read_scene_gt_info(path)
+    for im_id, poses in gt.items():
+        n = len(info.get(im_id, []))
+        if n != len(poses):
+            raise BinsightError(f"{n} entries but scene_gt.json has {len(poses)}", file=path, field=str(im_id))
 
 
 def _scene_images(sc: Path, cams: dict[int, dict[str, Any]],
@@ -69,12 +71,13 @@ def _scene_images(sc: Path, cams: dict[int, dict[str, Any]],
         yield rgb, bop_io.read_rgb(rgb)
         yield bop_io.depth_path(sc, im_id), bop_io.read_depth_png(bop_io.depth_path(sc, im_id), cam["depth_scale"])
         exr = bop_io.depth_gt_path(sc, im_id)
-        if exr.exists():
+        if exr.parent.is_dir():  # the folders BOP makes optional: all of one or none of it
             yield exr, bop_io.read_exr(exr)
         for gt_idx in range(len(gt.get(im_id, []))):
             for visib in (False, True):
                 path = bop_io.mask_path(sc, im_id, gt_idx, visib)
-                yield path, bop_io.read_mask(path)
+                if path.parent.is_dir():
+                    yield path, bop_io.read_mask(path)
 
 
 def check_scene(sc: Path) -> SceneSummary:
@@ -111,6 +114,9 @@ def check_dataset(root: str | Path) -> DatasetSummary:
         if not ply.is_file():
             raise BinsightError(f"model of object {obj_id} listed in {info_path} is missing", file=ply)
     check_eval_models(root, s.models)
+    for obj_id in s.models:  # binsight's own file (`binsight cad`): a BOP dataset from elsewhere has none
+        if bop_io.keypoints_path(root, obj_id).exists():
+            bop_io.read_keypoints(bop_io.keypoints_path(root, obj_id))
     if (root / "camera.json").exists():
         bop_io.read_camera(root / "camera.json")
     for split in sorted(p for p in root.iterdir() if p.is_dir() and p.name not in ("models", "models_eval")):

@@ -58,6 +58,8 @@ def current_eval_model(root: Path, obj_id: int) -> Path | None:
     was made from another models/ PLY than the one there now; None without one."""
     ply = eval_ply_path(root, obj_id)
     if not ply.is_file():
+        if (Path(root) / "models_eval" / "models_info.json").is_file():  # the folder is there: every model must be
+            raise BinsightError(f"evaluation model of object {obj_id} is missing (models_eval/ lists it)", file=ply)
         return None
     if not eval_record_path(root, obj_id).is_file():
         return ply

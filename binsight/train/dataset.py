@@ -70,15 +70,11 @@ def load_object(root: Path, obj_id: int) -> ObjectInfo:
             file=info_path,
             field="train.data.obj_id",
         )
-    kp_path = root / "models" / f"obj_{obj_id:06d}_keypoints.json"
-    d = bop_io.read_json(kp_path)
-    try:
-        kps = np.asarray(d["keypoints"], np.float64)
-        center = int(d.get("center_index", len(kps) - 1))
-    except (KeyError, TypeError, ValueError) as e:
-        raise BinsightError(f"bad keypoints file: {e}", file=kp_path, field="keypoints") from None
-    if kps.ndim != 2 or kps.shape[1] != 3 or len(kps) < 3 or not np.isfinite(kps).all():
-        raise BinsightError(f"expected (K >= 3, 3) finite keypoints, got {kps.shape}", file=kp_path, field="keypoints")
+    kp_path = bop_io.keypoints_path(root, obj_id)
+    if not kp_path.is_file():
+        raise BinsightError(f"object {obj_id} of models_info.json has no keypoints file (`binsight cad` writes it)",
+                            file=kp_path)
+    kps, center = bop_io.read_keypoints(kp_path)
     e = infos[obj_id]
     return ObjectInfo(
         obj_id=obj_id,
@@ -149,10 +145,12 @@ def scan(root: Path, obj: ObjectInfo, cfg: TrainConfig) -> list[Image]:
         gts = bop_io.read_scene_gt(sc / "scene_gt.json")
         infos = bop_io.read_scene_gt_info(sc / "scene_gt_info.json")
         for im_id in sorted(gts):
-            if im_id not in cams or im_id not in infos or len(infos[im_id]) != len(gts[im_id]):
-                raise BinsightError(
-                    "scene_camera/scene_gt/scene_gt_info disagree on this image", file=sc, field=str(im_id)
-                )
+            if im_id not in cams:
+                raise BinsightError("image of scene_gt.json not in scene_camera.json", file=sc / "scene_camera.json",
+                                    field=str(im_id))
+            if len(infos.get(im_id, [])) != len(gts[im_id]):
+                raise BinsightError(f"{len(infos.get(im_id, []))} entries but scene_gt.json has {len(gts[im_id])}",
+                                    file=sc / "scene_gt_info.json", field=str(im_id))
             cam = cams[im_id]
             img = Image(int(sc.name), im_id, cam["cam_K"], cam["depth_scale"], [])
             for g, (gt, info) in enumerate(zip(gts[im_id], infos[im_id], strict=True)):

@@ -107,8 +107,12 @@ def validate(cfg: Config, data: str | Path, run: str | Path | None, out: str | P
     _no_oracle_without_masks(ctx, dirs, log)
     atomic.check_replaceable(out, "summary.json")  # before the long run, not after it
     totals = Totals({m: Tally() for m in ctx.methods})
+    known = set(bop_io.read_models_info(data / "models" / "models_info.json"))
     for sd in tqdm(dirs, desc=f"validate {split}", unit="scene"):
         scene = load_scene(sd, n_views, ideal_depth=vc.depth == "ideal", require_pose="ours" in ctx.methods)
+        if unknown := sorted(set(scene.obj_ids.tolist()) - known):
+            raise BinsightError(f"object {unknown[0]} is not in models/models_info.json", file=sd / "scene_gt.json",
+                                field=f"{scene.views[0].im_id}.obj_id")
         seen = replace(scene, views=believed_views(scene.views, vc.camera_error, scene.scene_id))
         got = estimate_scene(ctx, scene, seen)
         t0 = time.time()
