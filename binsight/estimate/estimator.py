@@ -226,8 +226,10 @@ class Estimator:
         kp = self.obj.keypoints
         u = np.full(len(kp), np.nan)
         if e.detections:
-            got = rust_core.keypoint_uncertainty(capture.cameras(), dets.items, e.detections, kp @ e.R.T + e.t,
-                                                 np.arange(len(kp)))
+            own = [dets.items[i] for i in e.detections]  # only its group's: the binding reads every one it is given
+            with self._timed("uncertainty"):
+                got = rust_core.keypoint_uncertainty(capture.cameras(), own, np.arange(len(own)), kp @ e.R.T + e.t,
+                                                     np.arange(len(kp)))
             u = np.where(np.asarray(got["n_views"]) > 0, np.asarray(got["u"], float), np.nan)
         return PoseEstimate(self.obj.obj_id, e.R, e.t, e.confidence, calibrated(e.confidence, self.calibration),
                             self.thresholds.decide(e.confidence), u,
