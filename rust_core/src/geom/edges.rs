@@ -2,12 +2,12 @@
 //! sub-pixel search along a line for the edge nearest to a predicted one (as in RAPiD-style edge
 //! tracking).
 
-/// The blurred image's gradient (grey levels per pixel), row-major.
+/// The blurred image's gradient (grey levels per pixel), row-major, (gx, gy) side by side: the
+/// edge search reads both at each sample, so one cache line serves both.
 pub struct Gradient {
     pub width: usize,
     pub height: usize,
-    gx: Vec<f32>,
-    gy: Vec<f32>,
+    g: Vec<[f32; 2]>,
 }
 
 fn gaussian_kernel(sigma: f64) -> Vec<f32> {
@@ -52,41 +52,43 @@ impl Gradient {
             gray.to_vec()
         };
         let at = |x: usize, y: usize| blurred[y * width + x];
-        let mut gx = vec![0f32; width * height];
-        let mut gy = vec![0f32; width * height];
+        let mut g = vec![[0f32; 2]; width * height];
         for y in 0..height {
             for x in 0..width {
                 let (xl, xr) = (x.saturating_sub(1), (x + 1).min(width - 1));
                 let (yu, yd) = (y.saturating_sub(1), (y + 1).min(height - 1));
-                gx[y * width + x] = (at(xr, y) - at(xl, y)) / (xr - xl).max(1) as f32;
-                gy[y * width + x] = (at(x, yd) - at(x, yu)) / (yd - yu).max(1) as f32;
+                g[y * width + x] = [
+                    (at(xr, y) - at(xl, y)) / (xr - xl).max(1) as f32,
+                    (at(x, yd) - at(x, yu)) / (yd - yu).max(1) as f32,
+                ];
             }
         }
-        Gradient {
-            width,
-            height,
-            gx,
-            gy,
-        }
+        Gradient { width, height, g }
     }
 
     /// Bilinear gradient at (u, v) (pixel centres at integers); `None` outside the image.
     pub fn sample(&self, u: f64, v: f64) -> Option<(f64, f64)> {
-        if !(u >= 0.0 && v >= 0.0 && u <= (self.width - 1) as f64 && v <= (self.height - 1) as f64)
-        {
-            return None;
-        }
-        let (x0, y0) = (u.floor() as usize, v.floor() as usize);
+        self.inside(u, v).then(|| self.sample_inside(u, v))
+    }
+
+    fn inside(&self, u: f64, v: f64) -> bool {
+        u >= 0.0 && v >= 0.0 && u <= (self.width - 1) as f64 && v <= (self.height - 1) as f64
+    }
+
+    /// [`Gradient::sample`] at a point known to be inside the image.
+    fn sample_inside(&self, u: f64, v: f64) -> (f64, f64) {
+        // u, v >= 0 here, so truncation is the floor (and no libm call).
+        let (x0, y0) = (u as usize, v as usize);
         let (x1, y1) = ((x0 + 1).min(self.width - 1), (y0 + 1).min(self.height - 1));
         let (fx, fy) = (u - x0 as f64, v - y0 as f64);
-        let lerp = |g: &[f32]| {
-            let a =
-                g[y0 * self.width + x0] as f64 * (1.0 - fx) + g[y0 * self.width + x1] as f64 * fx;
-            let b =
-                g[y1 * self.width + x0] as f64 * (1.0 - fx) + g[y1 * self.width + x1] as f64 * fx;
+        let (a0, a1) = (self.g[y0 * self.width + x0], self.g[y0 * self.width + x1]);
+        let (b0, b1) = (self.g[y1 * self.width + x0], self.g[y1 * self.width + x1]);
+        let lerp = |c: usize| {
+            let a = a0[c] as f64 * (1.0 - fx) + a1[c] as f64 * fx;
+            let b = b0[c] as f64 * (1.0 - fx) + b1[c] as f64 * fx;
             a * (1.0 - fy) + b * fy
         };
-        Some((lerp(&self.gx), lerp(&self.gy)))
+        (lerp(0), lerp(1))
     }
 
     /// The signed offset (px, along the unit normal `n`) from `p` of the edge nearest to it within
@@ -104,12 +106,21 @@ impl Gradient {
     ) -> Option<f64> {
         const STEP: f64 = 0.25;
         const HALF: i64 = 4; // samples in a pixel
+        const ON_STACK: usize = 129; // a reach up to 14 px needs no allocation (called per contour pixel)
         let m = (reach / STEP).round() as i64 + HALF;
-        let mut g = Vec::with_capacity(2 * m as usize + 1);
-        for i in -m..=m {
+        let len = 2 * m as usize + 1;
+        let mut stack = [0f64; ON_STACK];
+        let mut heap = Vec::new();
+        let g: &mut [f64] = if len <= ON_STACK {
+            &mut stack[..len]
+        } else {
+            heap.resize(len, 0.0);
+            &mut heap
+        };
+        for (slot, i) in g.iter_mut().zip(-m..=m) {
             let s = i as f64 * STEP;
             let (gx, gy) = self.sample(p.0 + s * n.0, p.1 + s * n.1)?;
-            g.push((gx * n.0 + gy * n.1).abs());
+            *slot = (gx * n.0 + gy * n.1).abs();
         }
         let mut best: Option<usize> = None;
         for i in HALF as usize..g.len() - HALF as usize {
