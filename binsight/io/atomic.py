@@ -74,6 +74,9 @@ def staged_dir(final: str | Path, mine: str | None = None) -> Iterator[Path]:
     if mine:
         check_replaceable(final, mine)
     final.parent.mkdir(parents=True, exist_ok=True)
+    if mine:  # what a killed run of the same command left beside it
+        for stale in [*final.parent.glob(f".{final.name}.*.partial"), final.with_name(f".{final.name}.old")]:
+            shutil.rmtree(stale, ignore_errors=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{final.name}.", suffix=".partial", dir=final.parent))
     try:
         tmp.chmod(0o777 & ~umask())  # mkdtemp makes 0700; the final folder is as open as mkdir makes it
