@@ -57,3 +57,16 @@ def test_ideal_depth_without_depth_gt_is_refused_before_anything_is_written(data
         oracle_summary(copy, out, "validate.depth=ideal")
     assert "000000" in str(e.value)
     assert not out.exists()
+
+
+def test_a_small_parts_refinement_bands_shrink_with_its_diameter_and_its_search_gate_with_its_area():
+    from binsight.config.validate import DepthRefineConfig
+    from binsight.pose.fusion import depth_refine_params
+
+    cfg = DepthRefineConfig()
+    bracket, nut = depth_refine_params(cfg, 95.5), depth_refine_params(cfg, 23.75)
+    assert (bracket.tau_start, bracket.tau_end, bracket.search_below_pixels) == (5.0, 2.0, 5000)
+    assert nut.tau_start == pytest.approx(1.25) and nut.tau_end == pytest.approx(0.5)
+    assert nut.search_below_pixels == 312  # 5000 x (23.75 / 95)^2
+    off = depth_refine_params(DepthRefineConfig(band_diameter_mm=None), 23.75)
+    assert (off.tau_start, off.search_below_pixels) == (5.0, 5000)

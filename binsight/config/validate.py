@@ -132,7 +132,8 @@ class DepthRefineConfig(Section):
         95.0,
         gt=0,
         le=10000,
-        description="Parts smaller than this (mm; the bracket: 95.5) get bands shrunk by diameter / this; None = off.",
+        description="Parts smaller than this (mm; the bracket: 95.5) get bands shrunk by diameter / this, and the "
+        "search's pixel gate by its square; None = off.",
     )
     shrink: float = Field(
         0.5,
@@ -167,7 +168,8 @@ class DepthRefineConfig(Section):
     search_below_pixels: int = Field(
         5000,
         ge=0,
-        description="Search only where the start's refinement ends with fewer agreeing pixels; 0 = everywhere.",
+        description="Search only where the start's refinement ends with fewer agreeing pixels (for a part of the "
+        "bracket's size; scaled with band_diameter_mm); 0 = everywhere.",
     )
     search_rounds: int = Field(
         3, ge=1, le=10, description="While a turn wins, search again about the winner, up to this many rounds."

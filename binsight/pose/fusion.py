@@ -128,6 +128,8 @@ def depth_refine_params(cfg: DepthRefineConfig, diameter: float = 0.0) -> rust_c
     kw = {field: getattr(cfg, key) for key, field in DEPTH_REFINE_PARAMS.items()}
     scale = band_scale(cfg.band_diameter_mm, diameter)
     kw["tau_start"], kw["tau_end"] = cfg.tau_start_mm * scale, cfg.tau_end_mm * scale
+    # "barely seen" is relative to the part's image area, which goes with its diameter squared
+    kw["search_below_pixels"] = round(cfg.search_below_pixels * scale**2)
     return rust_core.DepthRefineParams(**kw)
 
 
