@@ -307,9 +307,10 @@ def bop_figures(ctx: Context, scene: TestScene, seen: TestScene, got: SceneEstim
     obj = ctx.obj
     part = bop_protocol.Part(obj.points, obj.diameter, obj.symmetries, obj.error_type)
     sel = scene.obj_ids == obj.obj_id
-    per_view = {m: dict.fromkeys(range(len(scene.views)), e) for m, e in got.estimates.items()}
-    if got.single_view:
-        per_view["single_view"] = got.single_view
+    views = range(len(scene.views))
+    per_view = {m: dict.fromkeys(views, e) for m, e in got.estimates.items()}
+    if "single_view" in ctx.methods:  # every image, also one where it found nothing
+        per_view["single_view"] = {v: got.single_view.get(v, []) for v in views}
     for m, views in per_view.items():
         tally = tallies.setdefault(m, bop_protocol.BopTally())
         for v, est in views.items():
