@@ -83,10 +83,12 @@ def score_results(root: Path, split: str, rows: list[dict], parts: dict[int, Par
     by_image: dict[tuple[int, int, int], list[dict]] = {}
     for r in rows:
         by_image.setdefault((r["scene_id"], r["im_id"], r["obj_id"]), []).append(r)
-    width = bop_io.read_camera(root / "camera.json")["width"]
+    cam_file = root / "camera.json"  # optional in BOP: else each scene's first depth image gives the width
+    width = bop_io.read_camera(cam_file)["width"] if cam_file.is_file() else None
     for sd in sorted(p for p in (root / split).iterdir() if p.is_dir() and p.name.isdigit()):
         gt, info = bop_io.read_scene_gt(sd / "scene_gt.json"), bop_io.read_scene_gt_info(sd / "scene_gt_info.json")
         cams = bop_io.read_scene_camera(sd / "scene_camera.json")
+        w = width or bop_io.read_depth_png(bop_io.depth_path(sd, min(cams)), 1.0).shape[1]
         for im_id, poses in sorted(gt.items()):
             for o, part in parts.items():
                 sel = [i for i, g in enumerate(poses) if g["obj_id"] == o]
@@ -95,5 +97,5 @@ def score_results(root: Path, split: str, rows: list[dict], parts: dict[int, Par
                           np.array([e["t"] for e in est]).reshape(-1, 3), np.array([e["score"] for e in est]),
                           np.array([poses[i]["cam_R_m2c"] for i in sel]).reshape(-1, 3, 3),
                           np.array([poses[i]["cam_t_m2c"] for i in sel]).reshape(-1, 3),
-                          np.array([info[im_id][i]["visib_fract"] for i in sel]), cams[im_id]["cam_K"], width)
+                          np.array([info[im_id][i]["visib_fract"] for i in sel]), cams[im_id]["cam_K"], w)
     return {o: t.summary() for o, t in tallies.items()}
