@@ -37,6 +37,7 @@ PARTS = {  # the paper's seven kinds: no symmetry, C12, D6, C2 and three parts m
     "nozzle": str(CAD / "nozzle_l80.ply"),
     "wrench": str(CAD / "wrench_spark_plug_19.ply"),
 }
+UNITS = {"tube": "inch"}  # the file's units, which it leaves ambiguous (11.84 long: a 300 mm pipe, not 12 mm)
 TEST_SEED = 7043  # the report's test scenes; chosen before any run of this table
 TUNING_SEED = 1043  # the test scenes of every run that informs a choice
 DIFFUSE = ["generate.material.metallic=[0.0, 0.0]", "generate.material.roughness=[0.6, 0.95]"]
@@ -92,8 +93,10 @@ def main() -> int:
     runs = [(p, p, []) for p in args.parts] + [(f"{p} diffuse", f"{p}_diffuse", DIFFUSE) for p in args.diffuse]
     rows = []
     for label, folder, extra in runs:
-        part = PARTS[label.split()[0]]
-        cfg = load_config(args.config, [*args.sets, *extra, f"generate.part={part}", f"recipe.test_seed={seed}"])
+        name = label.split()[0]
+        units = [f"cad.units={UNITS[name]}"] if name in UNITS else []
+        cfg = load_config(args.config, [*units, *args.sets, *extra, f"generate.part={PARTS[name]}",
+                                        f"recipe.test_seed={seed}"])
         _restore(label, root / folder)
         summary = run_recipe(cfg, root / folder)
         rows.append((label, summary))

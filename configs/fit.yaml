@@ -12,3 +12,4 @@ validate:
 recipe:
   train_scenes: 24
   test_scenes: 3
+  test_objects: 40  # a large part fits a bin only a few times: more test scenes, so its line counts 40 parts

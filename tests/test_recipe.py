@@ -126,3 +126,11 @@ def test_fit_refuses_a_missing_part_or_a_sensor_too_short_for_it_before_renderin
     r = subprocess.run([*base, "nut", "--out", str(tmp_path / "b"), "--set", short], capture_output=True, text=True)
     assert r.returncode == 2 and "generate.stereo.depth_range_mm" in r.stderr and "Traceback" not in r.stderr
     assert not (tmp_path / "b" / "data" / "test").exists()
+
+
+def test_a_large_part_gets_enough_test_scenes_for_the_configured_number_of_parts():
+    # A 300 mm tube fits a bin 2-3 times: 40 parts need 16 scenes; a pile of nuts keeps the 3 given.
+    cfg = load_config(None, ["recipe.test_scenes=3", "recipe.test_objects=40"])
+    assert recipe.test_scenes(cfg, 303.8) == 16
+    assert recipe.test_scenes(cfg, 15.0) == 3
+    assert recipe.test_scenes(load_config(None, ["recipe.test_scenes=3"]), 303.8) == 3

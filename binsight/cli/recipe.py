@@ -116,6 +116,23 @@ def budget(cfg: Config, scene_s: float, step_s: dict[str, float], done: int) -> 
     return rows
 
 
+def test_scenes(cfg: Config, diameter_mm: float) -> int:
+    """The recipe's test scenes, more of them where few parts of this diameter fit a bin (recipe.test_objects)."""
+    count = sum(sized(cfg.generate, diameter_mm).parts.count) / 2
+    return max(cfg.recipe.test_scenes, math.ceil(cfg.recipe.test_objects / count))
+
+
+def _with_test_scenes(cfg: Config, data: Path) -> Config:
+    """A copy of `cfg` with recipe.test_scenes for its part (intake has written data/models)."""
+    out = cfg.model_copy(deep=True)
+    if not cfg.recipe.test_objects:
+        return out
+    from binsight.train.dataset import load_object
+
+    out.recipe.test_scenes = test_scenes(cfg, load_object(data, 1).diameter)
+    return out
+
+
 def _print_budget(cfg: Config, data: Path, log) -> None:
     """Renders the first test scene (timed), times the training steps, and prints the budget."""
     from binsight.train.dataset import load_object
@@ -125,7 +142,7 @@ def _print_budget(cfg: Config, data: Path, log) -> None:
     rep = generate(first, data, "test")[0]
     scene_s = _recorded_seconds(data) if rep.status == "skipped" else rep.seconds
     obj = load_object(data, 1)
-    sized_cfg = cfg.model_copy(deep=True)
+    sized_cfg = _with_test_scenes(cfg, data)
     sized_cfg.generate = sized(cfg.generate, obj.diameter)
     rows = budget(sized_cfg, scene_s, seconds_per_step(cfg, len(obj.keypoints)), _training_scenes(data))
     log(f"time budget on this machine ({scene_s:.0f} s per scene and the training steps measured):")
@@ -161,6 +178,7 @@ def run_recipe(cfg: Config, out: str | Path, log=print) -> dict:
     times: dict[str, float] = {}
     steps = recipe_steps(cfg, out)
     _print_budget(cfg, data, log)
+    cfg = _with_test_scenes(cfg, data)
     # A finished later network (one this machine trained, or a `binsight keep` copy restored into its run
     # folder) makes the steps before it unneeded: the recipe goes on from the last finished one.
     last = max((i for i, st in enumerate(steps) if _finished(st.run)), default=None)

@@ -397,6 +397,11 @@ class RecipeConfig(Section):
 
     train_scenes: int = Field(12, ge=1, le=100_000, description="Training scenes of the first training.")
     test_scenes: int = Field(3, ge=1, le=100_000, description="Test scenes validated.")
+    test_objects: int = Field(
+        0, ge=0, le=1_000_000,
+        description="At least this many parts dropped over the test scenes: more scenes for a large part, of which "
+        "few fit a bin; 0 = test_scenes as given.",
+    )
     test_seed: int | None = Field(
         None, ge=0, description="Seed of the test scenes; None = generate.seed (the split keeps them apart)."
     )
