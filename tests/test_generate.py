@@ -191,6 +191,15 @@ def test_killed_run_leaves_nothing_partial_and_resumes(dataset, tmp_path):
     assert a == b
 
 
+def test_an_output_folder_given_relative_to_the_working_directory_is_written(dataset, tmp_path):
+    cmd = [sys.executable, "-m", "binsight.cli.main", "generate", "--config", str(TINY), "--out", "rel",
+           "--scenes", "1"]
+    r = subprocess.run(cmd, cwd=tmp_path, capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert _files(tmp_path / "rel", ["train_pbr/000000/scene_gt.json"]) == _files(dataset,
+                                                                                 ["train_pbr/000000/scene_gt.json"])
+
+
 def test_missing_cad_and_unwritable_output_fail_before_rendering(tmp_path):
     r = subprocess.run([sys.executable, "-m", "binsight.cli.main", "generate", "--config", str(TINY), "--out",
                         str(tmp_path / "o"), "--set", "generate.part=/nonexistent/part.stl"],

@@ -235,7 +235,7 @@ def generate(
     on_scene: Callable[[SceneReport], None] | None = None,
 ) -> list[SceneReport]:
     """Builds the split's scenes; `on_scene` is called with each scene's report, in scene order."""
-    out = Path(out)
+    out = Path(out).absolute()  # the Blender worker runs in the repository, so its job's paths must not be relative
     if split not in SPLITS:
         raise BinsightError(f"unknown split '{split}' (allowed: {', '.join(SPLITS)})", field="--split")
     _check_out_dir(out)
