@@ -27,14 +27,17 @@ def test_validate_on_a_full_disk_exits_4_naming_the_file_writes_nothing_and_comp
            f"--out {shlex.quote(str(disk / 'report'))} --set validate.min_visib_fract=0.3")
     r = _in_small_disk(str(disk), f"{cmd}; echo rc=$?; ls -A {shlex.quote(str(disk))}; echo ---; "
                                   f"mount -o remount,size=8m {shlex.quote(str(disk))} && {cmd} >/dev/null 2>&1; "
-                                  f"echo rc=$?; ls -A {shlex.quote(str(disk / 'report'))}")
+                                  f"echo rc=$?; ls -A {shlex.quote(str(disk / 'report'))}; echo ---; "
+                                  f"ls -A {shlex.quote(str(disk))}")
     assert r.returncode == 0, r.stderr
-    full, freed = r.stdout.split("---\n")
-    assert "rc=4" in full and full.strip().endswith("rc=4")  # and nothing on the disk after it
+    full, freed, after = r.stdout.split("---\n")
+    # Nothing on the disk after it but the finished scenes kept for the resume (each file whole).
+    assert "rc=4" in full and full.strip().split("rc=4")[1].split() in ([], [".report.scenes"])
     assert f"{disk / 'report'}/" in r.stderr and "No space left on device" in r.stderr
     assert "Traceback" not in r.stderr
     assert freed.startswith("rc=0") and "index.html" in freed and "summary.json" in freed
     assert ".partial" not in freed
+    assert after.split() == ["report"]  # the kept scenes went with the report written
 
 
 def test_generate_on_a_full_disk_exits_4_naming_the_file(tmp_path):

@@ -34,6 +34,7 @@ from binsight.pose.fusion import Estimate, multi_view
 from binsight.pose.ppf import PpfModel, ppf_estimates, train_model, world_cloud
 from binsight.pose.recrop import suppress_duplicates
 from binsight.report.report import ERROR_LABELS, LABELS
+from binsight.validate import resume
 from binsight.validate.camera_error import believed_views
 
 METHODS = ("single_view", "pose_fusion", "ppf", "ours", "oracle")
@@ -108,13 +109,17 @@ def validate(cfg: Config, data: str | Path, run: str | Path | None, out: str | P
     atomic.check_replaceable(out, "summary.json")  # before the long run, not after it
     totals = Totals({m: Tally() for m in ctx.methods})
     known = set(bop_io.read_models_info(data / "models" / "models_info.json"))
+    cache = resume.cache_dir(out)
+    key = resume.run_key({"validate": vc.model_dump(mode="json"), "split": split, "views": n_views,
+                          "baselines": baselines, "oracle_only": oracle_only, "data": str(data.resolve())},
+                         None if run is None else Path(run))
     for sd in tqdm(dirs, desc=f"validate {split}", unit="scene"):
         scene = load_scene(sd, n_views, ideal_depth=vc.depth == "ideal", require_pose="ours" in ctx.methods)
         if unknown := sorted(set(scene.obj_ids.tolist()) - known):
             raise BinsightError(f"object {unknown[0]} is not in models/models_info.json", file=sd / "scene_gt.json",
                                 field=f"{scene.views[0].im_id}.obj_id")
         seen = replace(scene, views=believed_views(scene.views, vc.camera_error, scene.scene_id))
-        got = estimate_scene(ctx, scene, seen)
+        got = _estimated(ctx, scene, seen, cache, resume.scene_key(key, sd))
         t0 = time.time()
         outcomes = score_estimates(ctx, scene, got, totals)
         bop_figures(ctx, scene, seen, got, totals.bop)
@@ -141,9 +146,21 @@ def validate(cfg: Config, data: str | Path, run: str | Path | None, out: str | P
         atomic.write_json(tmp / "summary.json", summary)
         atomic.write_text(tmp / "objects.csv", objects_csv(totals.tallies))
         write_report(tmp, summary, totals.tallies, totals.scenes, data, split, n_views, ctx.obj, vc.report_scenes)
+    resume.remove(cache)
     log(format_table(summary))
     log(f"report: {out / 'index.html'}")
     return summary
+
+
+def _estimated(ctx: Context, scene: TestScene, seen: TestScene, cache: Path, key: str) -> SceneEstimates:
+    """The scene's estimates as a killed run of the same validation left them, or estimated now and kept."""
+    parts = resume.load(cache, scene.scene_id, key)
+    if parts is not None:
+        return SceneEstimates(**parts)
+    got = estimate_scene(ctx, scene, seen)
+    resume.save(cache, scene.scene_id, key, {"estimates": got.estimates, "single_view": got.single_view,
+                                             "ours_by_views": got.ours_by_views, "seconds": got.seconds})
+    return got
 
 
 def thresholds(ours: dict, vc: ValidateConfig, data: Path, split: str, n_scenes: int) -> dict:
