@@ -13,7 +13,7 @@ RUST_SRC := $(shell find rust_core/src -name '*.rs') Cargo.toml rust_core/Cargo.
 
 export OPENCV_IO_ENABLE_OPENEXR := 1
 
-.PHONY: setup demo test lint test-rust test-py bench bench-deps clean
+.PHONY: setup demo test lint test-rust test-py bench bench-deps fuzz fuzz-deps clean
 
 setup: $(STAMPS)/ext
 
@@ -53,11 +53,12 @@ lint: $(STAMPS)/ext
 	$(VENV)/bin/lint-imports
 	$(PY) -m mypy.stubtest rust_core --allowlist rust_core.stubtest-allowlist
 	cargo fmt --all -- --check
-	cargo clippy --all-targets -- -D warnings
+	cargo clippy --all-targets --features fuzzing -- -D warnings
 	cargo clippy --features python -- -D warnings
 
+# --features fuzzing: also replays the committed fuzz corpora (rust_core/tests/fuzz_corpora.rs) on stable.
 test-rust:
-	cargo test -p rust_core
+	cargo test -p rust_core --features fuzzing
 
 test-py: $(STAMPS)/ext
 	$(PY) -m pytest -q
@@ -89,6 +90,14 @@ bench: bench-deps
 	@echo "== bench/bench_flips.py --data $(BENCH_DATA) --run $(BENCH_RUN) --report $(BENCH_REPORT)"
 	@$(PY) bench/bench_flips.py --data $(BENCH_DATA) --run $(BENCH_RUN) --report $(BENCH_REPORT) \
 	  --config configs/bench_paper.yaml
+
+fuzz-deps:
+	@command -v cargo-fuzz >/dev/null || cargo install --locked cargo-fuzz --version 0.13.2
+
+# Grows the committed corpora; FUZZ_SECONDS per target (libFuzzer on the nightly toolchain).
+FUZZ_SECONDS ?= 240
+fuzz: fuzz-deps
+	$(PY) bench/bench_fuzz.py --seconds $(FUZZ_SECONDS)
 
 clean:
 	rm -rf $(VENV) target out

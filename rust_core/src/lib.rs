@@ -14,6 +14,8 @@
 
 pub mod error;
 pub mod error_matrix;
+#[cfg(feature = "fuzzing")]
+pub mod fuzzing;
 pub mod geom;
 pub mod metrics;
 pub mod panic_guard;

@@ -2,6 +2,9 @@
 //! sub-pixel search along a line for the edge nearest to a predicted one (as in RAPiD-style edge
 //! tracking).
 
+/// The longest edge search along a normal, in px.
+pub const MAX_REACH_PX: f64 = 512.0;
+
 /// The blurred image's gradient (grey levels per pixel), row-major, (gx, gy) side by side: the
 /// edge search reads both at each sample, so one cache line serves both.
 pub struct Gradient {
@@ -107,7 +110,11 @@ impl Gradient {
         const STEP: f64 = 0.25;
         const HALF: i64 = 4; // samples in a pixel
         const ON_STACK: usize = 129; // a reach up to 14 px needs no allocation (called per contour pixel)
-        let m = (reach / STEP).round() as i64 + HALF;
+        if reach.is_nan() {
+            return None;
+        }
+        // Bounded, as the band it follows can be any ratio wide: past MAX_REACH_PX it has left any crop.
+        let m = (reach.clamp(0.0, MAX_REACH_PX) / STEP).round() as i64 + HALF;
         let len = 2 * m as usize + 1;
         let mut stack = [0f64; ON_STACK];
         let mut heap = Vec::new();
@@ -180,6 +187,16 @@ mod tests {
                 );
             }
         }
+    }
+
+    #[test]
+    fn an_unbounded_or_nan_reach_searches_within_the_bound_instead_of_overflowing() {
+        // Found by the `refine` fuzz target: a band ratio of 1e300 made the reach overflow.
+        let g = Gradient::new(&step_image(48, 16, 20.5), 48, 16, 1.0);
+        for reach in [f64::INFINITY, 1e300, -5.0] {
+            let _ = g.nearest_edge((18.6, 8.0), (1.0, 0.0), reach, 3.0);
+        }
+        assert_eq!(g.nearest_edge((18.6, 8.0), (1.0, 0.0), f64::NAN, 3.0), None);
     }
 
     #[test]

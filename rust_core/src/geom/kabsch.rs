@@ -31,6 +31,7 @@ pub fn rigid_fit(
     dst: &[Vector3<f64>],
     weights: Option<&[f64]>,
 ) -> Result<Pose> {
+    check_pairs(src, dst, weights)?; // the line fallback indexes the weights by src
     kabsch(src, dst, weights).or_else(|e| match line_direction(src, weights) {
         Some((_, true)) => line_fit(src, dst, weights),
         _ => Err(e),
@@ -193,6 +194,16 @@ mod tests {
         (0..n)
             .map(|_| Vector3::new(rng.normal(), rng.normal(), rng.normal()) * scale)
             .collect()
+    }
+
+    #[test]
+    fn rigid_fit_refuses_weights_of_the_wrong_length_on_a_collinear_set() {
+        // Found by the `geometry` fuzz target: the collinear fallback indexed the weights by src.
+        let line: Vec<_> = (0..4)
+            .map(|i| Vector3::new(f64::from(i), 0.0, 0.0))
+            .collect();
+        let err = rigid_fit(&line, &line, Some(&[1.0])).unwrap_err();
+        assert!(err.to_string().contains("weights"), "{err}");
     }
 
     #[test]

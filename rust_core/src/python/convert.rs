@@ -10,7 +10,7 @@ use nalgebra::{Matrix3, Matrix4, Vector3};
 use numpy::{PyArray1, PyArrayMethods, PyReadonlyArrayDyn, PyUntypedArrayMethods};
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
-use pyo3::types::PyDict;
+use pyo3::types::{PyDict, PyString};
 
 /// Every core error is a bad argument: a ValueError naming it.
 pub(super) fn to_py(e: CoreError) -> PyErr {
@@ -19,6 +19,25 @@ pub(super) fn to_py(e: CoreError) -> PyErr {
 
 pub(super) fn err(msg: impl Into<String>) -> PyErr {
     PyValueError::new_err(msg.into())
+}
+
+/// The two items of a pair such as (vertices, faces) or (R, t); anything else (a string, a dict,
+/// three items) is a ValueError naming it rather than the IndexError or KeyError of indexing it.
+pub(super) fn pair<'py>(
+    item: &Bound<'py, PyAny>,
+    name: &str,
+) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyAny>)> {
+    let bad = || err(format!("{name}: expected a pair of two items"));
+    if item.is_instance_of::<PyString>()
+        || item.is_instance_of::<PyDict>()
+        || item.len().ok() != Some(2)
+    {
+        return Err(bad());
+    }
+    Ok((
+        item.get_item(0).map_err(|_| bad())?,
+        item.get_item(1).map_err(|_| bad())?,
+    ))
 }
 
 /// Any array-like of numbers (float32, float64, ints, nested lists) as float64, with its shape.

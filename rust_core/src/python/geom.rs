@@ -30,10 +30,9 @@ pub(super) fn rasterize<'py>(
         let mut verts: Vec<Vec<[f64; 3]>> = Vec::new();
         let mut faces: Vec<Vec<[usize; 3]>> = Vec::new();
         for (n, item) in instances.try_iter()?.enumerate() {
-            let item = item?;
-            let v = item.get_item(0)?;
-            let f = item.get_item(1)?;
-            let (vv, ff) = mesh_arrays(&v, &f, &format!("instances[{n}]"))?;
+            let name = format!("instances[{n}]");
+            let (v, f) = super::convert::pair(&item?, &name)?;
+            let (vv, ff) = mesh_arrays(&v, &f, &name)?;
             verts.push(vv);
             faces.push(ff);
         }

@@ -131,12 +131,9 @@ fn view_input(v: &Bound<'_, PyAny>, ctx: &str) -> PyResult<(Camera, ViewImages)>
 fn pose_pairs(poses: &Bound<'_, PyAny>) -> PyResult<Vec<Pose>> {
     let mut ps = Vec::new();
     for (i, q) in poses.try_iter()?.enumerate() {
-        let q = q?;
-        ps.push(pose_of(
-            &q.get_item(0)?,
-            &q.get_item(1)?,
-            &format!("poses[{i}]"),
-        )?);
+        let name = format!("poses[{i}]");
+        let (r, t) = super::convert::pair(&q?, &name)?;
+        ps.push(pose_of(&r, &t, &name)?);
     }
     Ok(ps)
 }
