@@ -69,7 +69,10 @@ def _keep(part: str, out: Path, summary: dict) -> None:
         return
     run = sorted(p for p in out.iterdir() if p.is_dir() and p.name.startswith("run"))[-1]
     kept = keep_run(run, dest, half=True)
-    record = {"part": part, "recipe": "bench/bench_parts.py", "config": "configs/fit.yaml", "kept": kept,
+    source = PARTS[part]  # an embedded part's name, or a file under ../shared/cad (relative to the repository)
+    cad = {"part": source if source in PARTS else str(Path(source).relative_to(REPO.parent).as_posix()),
+           "units": UNITS.get(part, "auto")}
+    record = {"part": part, "cad": cad, "recipe": "bench/bench_parts.py", "config": "configs/fit.yaml", "kept": kept,
               "global_step": kept["global_step"],
               "test_seed": TEST_SEED, "figures": {m: summary["methods"][m] for m in summary["methods"]},
               "recipe_seconds": summary.get("recipe_seconds")}

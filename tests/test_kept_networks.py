@@ -1,6 +1,6 @@
 """The networks kept in bench/networks/ (the benchmark recipe's finished steps, `binsight keep`) still fit
 the recipe: each loads as an --init of its recipe's config (configs/bench_paper.yaml, or the one its
-network.json names) on the embedded part it was trained for,
+network.json names) on the part it was trained for (embedded, or its file under ../shared/cad),
 so a change to the preset's networks or to the part's keypoints cannot strand them unnoticed."""
 
 from __future__ import annotations
@@ -30,8 +30,11 @@ def test_kept_network_starts_a_fine_tune_of_the_bench_preset(path):
     meta = json.loads((path.parent / "network.json").read_text())
     assert meta["global_step"] == state["global_step"]
     preset = meta.get("config", "configs/bench_paper.yaml")  # the recipe's config it was trained with
-    cfg = load_config(str(REPO / preset), [f"generate.part={meta['part']}"])
-    res = intake(meta["part"], cfg.cad, log=lambda *_: None)
+    # A part made by others is a file under ../shared/cad, with the units its file leaves open.
+    cad = meta.get("cad", {"part": meta["part"], "units": "auto"})
+    part = cad["part"] if "/" not in cad["part"] else str(REPO.parent / cad["part"])
+    cfg = load_config(str(REPO / preset), [f"generate.part={part}", f"cad.units={cad['units']}"])
+    res = intake(part, cfg.cad, log=lambda *_: None)
     obj = ObjectInfo(obj_id=1, keypoints=res.keypoints, center_index=len(res.keypoints) - 1,
                      diameter=float(res.figures.diameter), symmetries_discrete=[], symmetries_continuous=[])
     models = build_models(cfg.train, len(res.keypoints))
