@@ -66,3 +66,12 @@ def test_a_folder_of_someone_elses_files_is_never_replaced_but_an_earlier_output
         with atomic.staged_dir(final, mine="summary.json") as t:
             (t / "summary.json").write_text('{"v": 2}')
         assert sorted(p.name for p in final.iterdir()) == ["summary.json"]
+
+
+def test_remove_stale_takes_the_temporaries_of_killed_writes_and_nothing_else(tmp_path):
+    for name in (".dataset_info.json.k3j2.tmp", ".model_card.json.x1.tmp", "kept.tmp", ".hidden", "data.json"):
+        (tmp_path / name).write_text("x")
+    atomic.remove_stale(tmp_path, "model_card.json")
+    assert not (tmp_path / ".model_card.json.x1.tmp").exists() and (tmp_path / ".dataset_info.json.k3j2.tmp").exists()
+    atomic.remove_stale(tmp_path)
+    assert sorted(p.name for p in tmp_path.iterdir()) == [".hidden", "data.json", "kept.tmp"]

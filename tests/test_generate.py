@@ -200,6 +200,17 @@ def test_an_output_folder_given_relative_to_the_working_directory_is_written(dat
                                                                                  ["train_pbr/000000/scene_gt.json"])
 
 
+def test_a_rerun_removes_the_file_a_killed_run_was_writing(dataset, tmp_path):
+    import shutil
+
+    out = tmp_path / "copy"
+    shutil.copytree(dataset, out)
+    for stale in (out / ".dataset_info.json.k3j2.tmp", out / "train_pbr" / ".x.json.a1.tmp"):
+        stale.write_text("{half")
+    generate(load_config(TINY, ["generate.scenes=2"]), out, "train_pbr")
+    assert not list(out.glob(".*.tmp")) and not list((out / "train_pbr").glob(".*.tmp"))
+
+
 def test_missing_cad_and_unwritable_output_fail_before_rendering(tmp_path):
     r = subprocess.run([sys.executable, "-m", "binsight.cli.main", "generate", "--config", str(TINY), "--out",
                         str(tmp_path / "o"), "--set", "generate.part=/nonexistent/part.stl"],

@@ -152,6 +152,7 @@ def export_run(run: str | Path, log: Callable[[str], None] = print) -> dict[str,
     """Writes the two ONNX files and the model card from RUN/checkpoint.pt; returns the card."""
     run = Path(run)
     state = load_checkpoint(run)
+    atomic.remove_stale(run)  # an ONNX file or card a killed export was writing
     cfg = Config.model_validate(state["config"]).train
     card = model_card(state)
     models = build_models(cfg, card["n_keypoints"])

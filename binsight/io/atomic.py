@@ -47,6 +47,14 @@ def write_bytes(path: str | Path, data: bytes) -> None:
         raise
 
 
+def remove_stale(folder: str | Path, name: str = "*") -> None:
+    """The temporaries of `write_bytes` that a killed run left in `folder` (of files named `name`); call it
+    where one command owns the folder, before it writes there."""
+    for tmp in Path(folder).glob(f".{name}.*.tmp"):
+        with contextlib.suppress(FileNotFoundError):
+            tmp.unlink()
+
+
 def write_text(path: str | Path, text: str) -> None:
     write_bytes(path, text.encode("utf-8"))
 

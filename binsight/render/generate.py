@@ -263,6 +263,8 @@ def generate(
     (out / split).mkdir(parents=True, exist_ok=True)
     for stale in [*(out / split).glob(".*.partial"), *(out / split).glob(".*.old")]:
         shutil.rmtree(stale, ignore_errors=True)  # left by a run that was killed mid-scene
+    for folder in (out, out / "models", out / "models_eval", out / split):
+        atomic.remove_stale(folder)  # a file a killed run was writing
     reports: list[SceneReport] = []
     with (
         ThreadPoolExecutor(max_workers=g.workers) as pool,

@@ -351,6 +351,8 @@ def train(
     if init is not None and resume:
         raise BinsightError("--init starts a new run; a resumed run continues from its own checkpoint", file=run)
     config, state = _config_and_state(run, config, resume)
+    if run.is_dir():
+        atomic.remove_stale(run)  # a checkpoint or log a killed run was writing
     tr = _start(data_dir, run, config, state, init, on_step, log)
     with _Signals() as sig:
         for si, name in enumerate(STAGES):

@@ -178,6 +178,7 @@ def thresholds(ours: dict, vc: ValidateConfig, data: Path, split: str, n_scenes:
 def write_thresholds(run: Path, th: dict, cal: dict | None = None) -> None:
     """The thresholds and the confidence's calibration into RUN/model_card.json, which `binsight estimate` reads."""
     card_path = run / "model_card.json"
+    atomic.remove_stale(run, card_path.name)  # the card a killed validation was writing
     card = json.loads(card_path.read_text())
     card["thresholds"], card["calibration"] = th, cal
     atomic.write_json(card_path, card)
