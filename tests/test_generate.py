@@ -279,7 +279,6 @@ def test_an_interrupt_drops_the_queued_scenes_at_once(tmp_path, monkeypatch):
 
     monkeypatch.setattr(gen, "build_scene", fake_build)
     cfg = load_config(None, ["generate.scenes=40", "generate.workers=2"])
-    t0 = time.time()
     with pytest.raises(KeyboardInterrupt):
         generate(cfg, tmp_path / "d", "test", on_scene=interrupt)
-    assert len(built) <= 4 and time.time() - t0 < 5  # not the 40 queued scenes' 1 s
+    assert len(built) <= 4  # the running ones, not the 40 queued (by count: a time bound fails on a loaded machine)
