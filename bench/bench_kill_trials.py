@@ -22,6 +22,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from abc import ABC, abstractmethod
 from pathlib import Path
 
 import numpy as np
@@ -88,7 +89,7 @@ def _temporaries(out: Path, tmp: Path, usual: set[str]) -> list[str]:
     return dots + sorted(files - usual)
 
 
-class Command:
+class Command(ABC):
     """One command's uninterrupted run, its rerun after a kill, and the comparison of the two."""
 
     name = ""
@@ -96,16 +97,19 @@ class Command:
     def __init__(self, work: Path):
         self.work = work
 
-    def prepare(self) -> None: ...
+    def prepare(self) -> None:  # noqa: B027 (most commands make their own inputs)
+        """Inputs the command reads (none by default)."""
 
+    @abstractmethod
     def cmd(self, out: Path) -> list[str]:
-        raise NotImplementedError
+        """The command line that writes `out`."""
 
     def rerun_cmd(self, out: Path) -> list[str]:
         return self.cmd(out)
 
+    @abstractmethod
     def same(self, out: Path, clean: Path) -> bool:
-        raise NotImplementedError
+        """Whether `out` holds what the uninterrupted run wrote to `clean`."""
 
 
 class Generate(Command):
