@@ -22,6 +22,7 @@ CARD_WRITTEN_BY_VALIDATE = ("thresholds", "calibration")
 
 def cache_dir(out: Path) -> Path:
     """The folder beside the report that holds the finished scenes."""
+    out = out.resolve()  # `--out .` has no name of its own
     return out.with_name(f".{out.name}.scenes")
 
 
