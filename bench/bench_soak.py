@@ -23,6 +23,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from binsight.validate.resume import cache_dir
+
 REPO = Path(__file__).resolve().parents[1]
 TINY = REPO / "configs" / "ci_tiny.yaml"
 BINSIGHT = [sys.executable, "-m", "binsight.cli.main"]
@@ -104,7 +106,7 @@ def soak_validate(work: Path, n: int) -> dict:
     run.mkdir()
     shutil.copyfile(REPO / "bench" / "networks" / "bracket_84" / "checkpoint.pt", run / "checkpoint.pt")
     subprocess.run([*BINSIGHT, "export", "--run", str(run)], check=True, capture_output=True)
-    cache = report.with_name(f".{report.name}.scenes")  # validate's finished scenes, one file each
+    cache = cache_dir(report)  # validate's finished scenes, one file each
     cmd = [*BINSIGHT, "validate", "--data", str(data), "--run", str(run), "--out", str(report), "--config", str(TINY),
            "--set", "validate.write_thresholds=false"]
     done = lambda: len(list(cache.glob("*.json"))) if cache.is_dir() else (n if report.exists() else 0)  # noqa: E731
