@@ -689,3 +689,51 @@ def test_a_small_parts_refinement_bands_shrink_with_it_and_keep_it_nearer_on_sme
             assert r["success"]
             err[name].append(add_error(np.asarray(r["R"]), np.asarray(r["t"]), np.eye(3), np.zeros(3), V))
     assert np.mean(err["scaled"]) < 0.8 * np.mean(err["fixed"])
+
+
+def pipe_views(V, F, seed):
+    """4 views of a 300 mm pipe along x between two neighbours on a floor (1 mm depth noise), its
+    outline in the grey image: only its ends' outline fixes it along its axis."""
+    import trimesh
+
+    floor = trimesh.creation.box((500, 300, 2))
+    floor.apply_translation((0, 0, -22.0))
+    poses = [(np.eye(3), np.zeros(3)), (np.eye(3), np.array([30.0, 45.0, 0.0])),
+             (np.eye(3), np.array([-40.0, -45.0, 0.0]))]
+    rng = np.random.default_rng(seed)
+    views = []
+    for c in cameras(4, np.zeros(3)):
+        Rw, tw = c["cam_R_w2c"], c["cam_t_w2c"]
+        meshes = [(V @ (Rw @ R).T + Rw @ t + tw, F) for R, t in poses]
+        meshes.append((np.asarray(floor.vertices) @ Rw.T + tw, np.asarray(floor.faces)))
+        depth = np.asarray(rust_core.rasterize(meshes, c["cam_K"], 640, 480)["depth"], np.float32)
+        depth[depth > 0] += rng.normal(0, 1.0, int((depth > 0).sum())).astype(np.float32)
+        alone = np.asarray(rust_core.rasterize(meshes[:1], c["cam_K"], 640, 480)["depth"])
+        views.append({**c, "depth": depth, "gray": np.where(alone > 0, 180.0, 90.0) + rng.normal(0, 3, alone.shape)})
+    return views
+
+
+def test_a_large_parts_edge_search_widens_with_it_and_pulls_a_pipe_back_along_its_axis():
+    # Depth and the long sides leave a pipe free along its axis; a start 7 mm (7 px) off lies beyond
+    # the bracket's edge search, widened by the part's diameter over 95 mm its ends bring it back.
+    import trimesh
+
+    from binsight.config.validate import DepthRefineConfig
+    from binsight.pose.fusion import depth_refine_params, edge_scale
+
+    pipe = trimesh.creation.cylinder(radius=21.0, height=300.0, sections=48)
+    pipe.apply_transform(trimesh.transformations.rotation_matrix(math.pi / 2, [0, 1, 0]))
+    V, F = np.asarray(pipe.vertices), np.asarray(pipe.faces)
+    d = float(np.linalg.norm(V.max(0) - V.min(0)))
+    cfg = DepthRefineConfig()
+    assert edge_scale(cfg.band_diameter_mm, 24.0) == edge_scale(cfg.band_diameter_mm, 95.0) == 1.0
+    assert depth_refine_params(cfg, d).edge_kernel_px == pytest.approx(1.5 * d / 95.0)
+    start = [(np.eye(3), np.array([7.0, 0.0, 0.0]))]
+    slide = {"fixed": [], "scaled": []}
+    for seed in range(1, 4):
+        views = pipe_views(V, F, seed)
+        for name, params in (("fixed", depth_refine_params(cfg)), ("scaled", depth_refine_params(cfg, d))):
+            (r,) = rust_core.refine_depth(views, V, F, start, params)
+            assert r["success"]
+            slide[name].append(abs(float(np.asarray(r["t"])[0])))
+    assert max(slide["scaled"]) < 1.0 < min(slide["fixed"])

@@ -133,7 +133,7 @@ class DepthRefineConfig(Section):
         gt=0,
         le=10000,
         description="Parts smaller than this (mm; the bracket: 95.5) get bands shrunk by diameter / this, and the "
-        "search's pixel gate by its square; None = off.",
+        "search's pixel gate by its square; larger parts an edge kernel widened by diameter / this; None = off.",
     )
     shrink: float = Field(
         0.5,

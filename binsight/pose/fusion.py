@@ -130,6 +130,7 @@ def depth_refine_params(cfg: DepthRefineConfig, diameter: float = 0.0) -> rust_c
     kw["tau_start"], kw["tau_end"] = cfg.tau_start_mm * scale, cfg.tau_end_mm * scale
     # "barely seen" is relative to the part's image area, which goes with its diameter squared
     kw["search_below_pixels"] = round(cfg.search_below_pixels * scale**2)
+    kw["edge_kernel_px"] = cfg.edge_kernel_px * edge_scale(cfg.band_diameter_mm, diameter)
     return rust_core.DepthRefineParams(**kw)
 
 
@@ -139,6 +140,14 @@ def band_scale(reference_mm: float | None, diameter: float) -> float:
     if reference_mm is None or diameter <= 0:
         return 1.0
     return min(1.0, diameter / reference_mm)
+
+
+def edge_scale(reference_mm: float | None, diameter: float) -> float:
+    """The edge search's factor (Tukey scale, and so its reach) for a part of `diameter` mm: a start's
+    error grows with the part's size, so the search widens with parts above `reference_mm`."""
+    if reference_mm is None or diameter <= 0:
+        return 1.0
+    return max(1.0, diameter / reference_mm)
 
 
 def refine_views(cameras: list[dict], depths: list[np.ndarray], grays: list[np.ndarray] | None) -> list[dict]:
