@@ -643,27 +643,35 @@ def test_parameter_classes_refuse_unknown_names_and_wrong_types():
 
 
 
-def smeared_nut_views(V, F, seed):
-    """4 views of a 24 mm hex nut between two neighbours on a floor, its depth smeared (a 5 px window)
-    and noisy (1 mm) as stereo sees a part a few windows across, and its outline in the grey image."""
-    import trimesh
+def part_views(V, F, poses, floor, seed, smear_px=1):
+    """4 views of the part at poses[0] among copies at the others on `floor`, the depth smeared over
+    a window of `smear_px` and noisy (1 mm), and the part's own outline in the grey image."""
     from scipy.ndimage import uniform_filter
 
-    floor = trimesh.creation.box((200, 200, 2))
-    floor.apply_translation((0, 0, -4.5))
-    poses = [(np.eye(3), np.zeros(3)), (rot([1, 0, 0], 0.3), np.array([16.0, 3.0, 3.0])),
-             (rot([0, 1, 0], -0.4), np.array([-15.0, -4.0, 2.0]))]
     rng = np.random.default_rng(seed)
     views = []
     for c in cameras(4, np.zeros(3)):
         Rw, tw = c["cam_R_w2c"], c["cam_t_w2c"]
         meshes = [(V @ (Rw @ R).T + Rw @ t + tw, F) for R, t in poses]
         meshes.append((np.asarray(floor.vertices) @ Rw.T + tw, np.asarray(floor.faces)))
-        depth = uniform_filter(np.asarray(rust_core.rasterize(meshes, c["cam_K"], 640, 480)["depth"], np.float32), 5)
+        depth = np.asarray(rust_core.rasterize(meshes, c["cam_K"], 640, 480)["depth"], np.float32)
+        depth = uniform_filter(depth, smear_px) if smear_px > 1 else depth
         depth[depth > 0] += rng.normal(0, 1.0, int((depth > 0).sum())).astype(np.float32)
         alone = np.asarray(rust_core.rasterize(meshes[:1], c["cam_K"], 640, 480)["depth"])
         views.append({**c, "depth": depth, "gray": np.where(alone > 0, 180.0, 90.0) + rng.normal(0, 3, alone.shape)})
     return views
+
+
+def smeared_nut_views(V, F, seed):
+    """4 views of a 24 mm hex nut between two neighbours on a floor, its depth smeared (a 5 px window)
+    as stereo sees a part a few windows across."""
+    import trimesh
+
+    floor = trimesh.creation.box((200, 200, 2))
+    floor.apply_translation((0, 0, -4.5))
+    poses = [(np.eye(3), np.zeros(3)), (rot([1, 0, 0], 0.3), np.array([16.0, 3.0, 3.0])),
+             (rot([0, 1, 0], -0.4), np.array([-15.0, -4.0, 2.0]))]
+    return part_views(V, F, poses, floor, seed, smear_px=5)
 
 
 def test_a_small_parts_refinement_bands_shrink_with_it_and_keep_it_nearer_on_smeared_stereo_depth():
@@ -692,25 +700,15 @@ def test_a_small_parts_refinement_bands_shrink_with_it_and_keep_it_nearer_on_sme
 
 
 def pipe_views(V, F, seed):
-    """4 views of a 300 mm pipe along x between two neighbours on a floor (1 mm depth noise), its
-    outline in the grey image: only its ends' outline fixes it along its axis."""
+    """4 views of a 300 mm pipe along x between two neighbours on a floor: only its ends' outline
+    fixes it along its axis."""
     import trimesh
 
     floor = trimesh.creation.box((500, 300, 2))
     floor.apply_translation((0, 0, -22.0))
     poses = [(np.eye(3), np.zeros(3)), (np.eye(3), np.array([30.0, 45.0, 0.0])),
              (np.eye(3), np.array([-40.0, -45.0, 0.0]))]
-    rng = np.random.default_rng(seed)
-    views = []
-    for c in cameras(4, np.zeros(3)):
-        Rw, tw = c["cam_R_w2c"], c["cam_t_w2c"]
-        meshes = [(V @ (Rw @ R).T + Rw @ t + tw, F) for R, t in poses]
-        meshes.append((np.asarray(floor.vertices) @ Rw.T + tw, np.asarray(floor.faces)))
-        depth = np.asarray(rust_core.rasterize(meshes, c["cam_K"], 640, 480)["depth"], np.float32)
-        depth[depth > 0] += rng.normal(0, 1.0, int((depth > 0).sum())).astype(np.float32)
-        alone = np.asarray(rust_core.rasterize(meshes[:1], c["cam_K"], 640, 480)["depth"])
-        views.append({**c, "depth": depth, "gray": np.where(alone > 0, 180.0, 90.0) + rng.normal(0, 3, alone.shape)})
-    return views
+    return part_views(V, F, poses, floor, seed)
 
 
 def test_a_large_parts_edge_search_widens_with_it_and_pulls_a_pipe_back_along_its_axis():
