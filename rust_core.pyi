@@ -319,11 +319,13 @@ def refine_depth(
     faces: _Array,
     poses: list[tuple[_Array, _Array]],
     params: DepthRefineParams | None = None,
+    turns: _Array | None = None,
 ) -> list[RefinedPose]:
     """Polishes each (R, t) model-to-world pose against the views' sensor depth along the camera rays
     (projective point-to-plane ICP on the mesh rendered at the pose) and, with edge_weight > 0, its
     rendered outline and creases against the edges of each view's grey image. views: dicts with cam_K,
-    cam_R_w2c, cam_t_w2c, "depth" (H, W) in mm, 0 = none, and optionally "gray" (H, W) grey levels."""
+    cam_R_w2c, cam_t_w2c, "depth" (H, W) in mm, 0 = none, and optionally "gray" (H, W) grey levels.
+    turns: (S, 4, 4) model-frame transforms each pose is also refined from, the best supported kept."""
 
 # --- scoring and metrics ------------------------------------------------------------------------
 

@@ -39,3 +39,36 @@ def near_symmetry_twins(
         if d <= max_fraction * diameter:
             out.append(T)
     return np.array(out).reshape(-1, 4, 4)
+
+
+def axis_turns(mesh: trimesh.Trimesh, symmetries: dict | None, diameter: float, max_fraction: float, steps: int,
+               samples: int = 20_000) -> np.ndarray:
+    """(S, 4, 4) model-frame turns k/steps of a Cn axis's step, k = 1..steps-1, about that axis, for a
+    part nearly of revolution about it (the surface turned by half the step within `max_fraction` x
+    diameter); S may be 0."""
+    axis = rotation_axis(symmetries)
+    if axis is None or steps < 2 or max_fraction <= 0:
+        return np.zeros((0, 4, 4))
+    direction, point, step = axis
+    pts, _ = trimesh.sample.sample_surface_even(mesh, samples, seed=1)
+    T = about_point(rotation(direction, step / 2), point)
+    turned = pts @ T[:3, :3].T + T[:3, 3]
+    d = 0.5 * (cKDTree(pts).query(turned)[0].mean() + cKDTree(turned).query(pts)[0].mean())
+    if d > max_fraction * diameter:
+        return np.zeros((0, 4, 4))
+    return np.array([about_point(rotation(direction, k * step / steps), point) for k in range(1, steps)])
+
+
+def rotation_axis(symmetries: dict | None) -> tuple[np.ndarray, np.ndarray, float] | None:
+    """The axis of the smallest turn among a models_info entry's discrete symmetries: its direction, a
+    point on it and the turn (rad); None without a proper turn."""
+    best = None
+    for m in (symmetries or {}).get("symmetries_discrete", []):
+        S = np.asarray(m, float).reshape(4, 4)
+        angle = np.arccos(np.clip((np.trace(S[:3, :3]) - 1) / 2, -1, 1))
+        if angle > 1e-3 and (best is None or angle < best[2]):
+            w, V = np.linalg.eig(S[:3, :3])
+            direction = np.real(V[:, np.argmin(abs(w - 1))])
+            point = np.linalg.lstsq(np.eye(3) - S[:3, :3], S[:3, 3], rcond=None)[0]
+            best = (direction / np.linalg.norm(direction), point, float(angle))
+    return best

@@ -237,6 +237,20 @@ class DepthRefineConfig(Section):
         le=1,
         description="Refined estimates this close (of the diameter) are one part: the best supported stays; 0 = off.",
     )
+    axis_turns: int = Field(
+        6,
+        ge=0,
+        le=36,
+        description="A part nearly of revolution about its Cn axis is also refined from each pose turned by k / this "
+        "of the axis's step (k = 1 .. this - 1), the best supported kept; 0 or 1 = off.",
+    )
+    axis_turn_max_fraction: float = Field(
+        0.01,
+        ge=0,
+        le=1,
+        description="Nearly of revolution: the surface turned by half the Cn step stays within this fraction of the "
+        "diameter (mean nearest-neighbour distance; the nozzle 0.006, the gear 0.016).",
+    )
     edge_weight: float = Field(
         4.0,
         ge=0,

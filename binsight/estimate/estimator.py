@@ -18,7 +18,7 @@ from typing import Any, Literal
 import numpy as np
 
 import rust_core
-from binsight.cad.twins import near_symmetry_twins
+from binsight.cad.twins import axis_turns, near_symmetry_twins
 from binsight.config.validate import ValidateConfig
 from binsight.estimate.calibration import calibrated
 from binsight.estimate.part import ObjectModel, load_run_object
@@ -130,6 +130,11 @@ class Estimator:
         if len(twins):
             log(f"near-symmetry twins: {len(twins)} (180-degree turns within {vc.fusion.twin_max_fraction} x diameter)")
         self.twins = twins if len(twins) else None
+        dr = vc.depth_refine
+        turns = axis_turns(obj.mesh, obj.symmetries, obj.diameter, dr.axis_turn_max_fraction, dr.axis_turns)
+        if len(turns):
+            log(f"nearly of revolution: each pose also refined from {len(turns)} turns about its axis")
+        self.turns = turns if len(turns) else None
         self.surface = Surface.of(obj.mesh, vc.recrop.surface_points)
         run = getattr(predictor, "run", None)
         self.thresholds = (card_thresholds(predictor.card, vc, run and Path(run) / "model_card.json")
@@ -219,7 +224,8 @@ class Estimator:
         grays = [capture.gray(v) for v in views] if dr.enabled and dr.edge_weight > 0 and est else None
         cams, depths = [capture.cameras()[v] for v in views], [capture.depth_mm(v) for v in views]
         with self._timed("refinement"):
-            return depth_refined(est, cams, depths, grays, obj.mesh.vertices, obj.mesh.faces, dr, obj.diameter)
+            return depth_refined(est, cams, depths, grays, obj.mesh.vertices, obj.mesh.faces, dr, obj.diameter,
+                                 self.turns)
 
     def pose_estimate(self, capture: Capture, dets: Detections, e: Estimate) -> PoseEstimate:
         """The public form of an estimate: world pose, decision, per-keypoint uncertainty, view im_ids."""

@@ -49,8 +49,8 @@ POSE_PARAMS = {
     "w_outlier": "w_outlier",
 }
 
-# Config key -> rust_core.DepthRefineParams field; `enabled`, `duplicate_radius_fraction` and `band_diameter_mm`
-# are Python's.
+# Config key -> rust_core.DepthRefineParams field; `enabled`, `duplicate_radius_fraction`, `band_diameter_mm`
+# and the axis turns' two are Python's.
 DEPTH_REFINE_PARAMS = {
     "iterations": "iterations", "tau_start_mm": "tau_start", "tau_end_mm": "tau_end", "shrink": "shrink",
     "kernel_scale": "kernel_scale", "min_pixels": "min_pixels", "edge_weight": "edge_weight",
@@ -158,17 +158,18 @@ def refine_views(cameras: list[dict], depths: list[np.ndarray], grays: list[np.n
 
 def depth_refined(estimates: list[Estimate], cameras: list[dict], depths: list[np.ndarray],
                   grays: list[np.ndarray] | None, mesh_vertices: np.ndarray, mesh_faces: np.ndarray,
-                  cfg: DepthRefineConfig, diameter: float = 0.0) -> list[Estimate]:
+                  cfg: DepthRefineConfig, diameter: float = 0.0, turns: np.ndarray | None = None) -> list[Estimate]:
     """Each pose refined against the sensor depth of `cameras` and the edges of their grey images
-    (rust_core.refine_depth; None: depth only); a pose the refinement cannot use (too few agreeing
-    pixels) stays. Confidences are the method's own. Estimates the refinement brings within
-    `depth_refine.duplicate_radius_fraction` x `diameter` of one another are then merged
+    (rust_core.refine_depth; None: depth only), and from itself composed with each of `turns` (model
+    frame, binsight/cad/twins.py axis_turns), the best supported kept; a pose the refinement cannot use
+    (too few agreeing pixels) stays. Confidences are the method's own. Estimates the refinement brings
+    within `depth_refine.duplicate_radius_fraction` x `diameter` of one another are then merged
     (merge_duplicates; diameter 0 = never)."""
     if not cfg.enabled or not estimates:
         return estimates
     views = refine_views(cameras, depths, grays)
     out = rust_core.refine_depth(views, mesh_vertices, mesh_faces, [(e.R, e.t) for e in estimates],
-                                 depth_refine_params(cfg, diameter))
+                                 depth_refine_params(cfg, diameter), turns)
     refined = [replace(e, R=np.asarray(r["R"]), t=np.asarray(r["t"]), support=r["support"]) if r["success"] else e
                for e, r in zip(estimates, out, strict=True)]
     return merge_duplicates(refined, cfg.duplicate_radius_fraction * diameter)

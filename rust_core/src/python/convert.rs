@@ -312,13 +312,19 @@ pub(super) fn symmetries(obj: Option<&Bound<'_, PyAny>>, step: f64) -> PyResult<
         }
         return metrics::symmetry_transforms(&disc, &cont, step).map_err(to_py);
     }
-    let (v, s) = f64_array(obj, "symmetries")?;
+    transforms(Some(obj), "symmetries")
+}
+
+/// None → none; an array (S, 4, 4) → those transforms; `name` names it in errors.
+pub(super) fn transforms(obj: Option<&Bound<'_, PyAny>>, name: &str) -> PyResult<Vec<Pose>> {
+    let Some(obj) = obj.filter(|o| !o.is_none()) else {
+        return Ok(Vec::new());
+    };
+    let (v, s) = f64_array(obj, name)?;
     if s.len() != 3 || s[1] != 4 || s[2] != 4 {
-        return Err(err(format!(
-            "symmetries: expected a models_info dict or (S, 4, 4), got shape {s:?}"
-        )));
+        return Err(err(format!("{name}: expected (S, 4, 4), got shape {s:?}")));
     }
-    finite(&v, "symmetries")?;
+    finite(&v, name)?;
     Ok(v.chunks_exact(16)
         .map(|c| Pose::from_matrix4(&Matrix4::from_row_slice(c)))
         .collect())

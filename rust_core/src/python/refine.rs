@@ -49,9 +49,10 @@ fn with_kwargs(
 /// (H, W); `vertices` (N, 3) / `faces` (M, 3): the model mesh; `poses`: (R, t) model-to-world
 /// pairs; `params`: DepthRefineParams (None = its defaults). One dict per pose: R, t, success,
 /// pixels, rmse, edges, iterations and support (the turn search's score of the kept pose within
-/// tau_end; None where no search ran).
+/// tau_end; None where no search ran). `turns`: (S, 4, 4) model-frame transforms each pose is
+/// also refined from (a near-revolution part's turns about its axis), the best supported kept.
 #[pyfunction]
-#[pyo3(signature = (views, vertices, faces, poses, params=None))]
+#[pyo3(signature = (views, vertices, faces, poses, params=None, turns=None))]
 pub(super) fn refine_depth<'py>(
     py: Python<'py>,
     views: &Bound<'py, PyAny>,
@@ -59,6 +60,7 @@ pub(super) fn refine_depth<'py>(
     faces: &Bound<'py, PyAny>,
     poses: &Bound<'py, PyAny>,
     params: Option<PyRef<'py, refine::DepthRefineParams>>,
+    turns: Option<&Bound<'py, PyAny>>,
 ) -> PyResult<Bound<'py, PyList>> {
     super::guard::guarded("refine_depth", || {
         let (vv, ff) = mesh_arrays(vertices, faces, "mesh")?;
@@ -71,6 +73,7 @@ pub(super) fn refine_depth<'py>(
             depths.push(images);
         }
         let ps = pose_pairs(poses)?;
+        let tw = super::convert::transforms(turns, "turns")?;
         let p = params.map_or_else(refine::DepthRefineParams::default, |p| p.clone());
         let dv: Vec<refine::DepthView> = cams
             .iter()
@@ -84,7 +87,7 @@ pub(super) fn refine_depth<'py>(
             })
             .collect();
         let out = py
-            .detach(|| refine::refine_depth(&mesh, &dv, &ps, &p))
+            .detach(|| refine::refine_depth_turned(&mesh, &dv, &ps, &p, &tw))
             .map_err(to_py)?;
         refined_list(py, &out)
     })

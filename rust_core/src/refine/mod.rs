@@ -64,8 +64,8 @@ pub struct Refined {
     /// Contour pixels of the silhouette term with non-zero weight in the last iteration.
     pub edges: usize,
     pub iterations: usize,
-    /// With the turn search on (turns or shifts): the kept pose's `support` within `tau_end`, also
-    /// where the pixel gate skipped the search; None when the search is off or the pose failed.
+    /// With the turn search on (turns or shifts) or `turns` given: the kept pose's `support` within
+    /// `tau_end`, also where the pixel gate skipped the search; None when neither or the pose failed.
     pub support: Option<f64>,
 }
 
@@ -77,15 +77,31 @@ pub fn refine_depth(
     poses: &[Pose],
     p: &DepthRefineParams,
 ) -> Result<Vec<Refined>> {
+    refine_depth_turned(mesh, views, poses, p, &[])
+}
+
+/// `refine_depth`, each pose also refined from itself composed with each of `turns` (model-frame
+/// transforms: a part nearly of revolution turned about its axis, which its keypoints cannot
+/// fix); the refinement best supported within `tau_end` is kept, the pose's own on ties.
+pub fn refine_depth_turned(
+    mesh: &Mesh,
+    views: &[DepthView],
+    poses: &[Pose],
+    p: &DepthRefineParams,
+    turns: &[Pose],
+) -> Result<Vec<Refined>> {
     p.validate()?;
     check_views(views)?;
     for (i, q) in poses.iter().enumerate() {
         check_pose(q, &format!("poses[{i}]"))?;
     }
+    for (i, q) in turns.iter().enumerate() {
+        check_pose(q, &format!("turns[{i}]"))?;
+    }
     let grads = gradients(views, p);
     Ok(poses
         .par_iter()
-        .map(|start| search::refine_searched(mesh, views, &grads, start, p))
+        .map(|start| search::refine_turned(mesh, views, &grads, start, p, turns))
         .collect())
 }
 

@@ -83,6 +83,57 @@ pub(super) fn best_finalist(
     top
 }
 
+/// `refine_searched` from the start and from the start composed with each of `turns`: each turn
+/// on the short schedule (`search_iterations`), the one best supported after it on the full one;
+/// the result best supported within `tau_end` wins, the start's own on ties (no turns:
+/// `refine_searched` alone).
+pub(super) fn refine_turned(
+    mesh: &Mesh,
+    views: &[DepthView],
+    grads: &[Option<Gradient>],
+    start: &Pose,
+    p: &DepthRefineParams,
+    turns: &[Pose],
+) -> Refined {
+    let base = refine_searched(mesh, views, grads, start, p);
+    if turns.is_empty() {
+        return base;
+    }
+    let score = |r: &Refined| {
+        r.success
+            .then(|| support(mesh, views, grads, &r.pose, p.tau_end, p))
+    };
+    let short = short_schedule(p);
+    let leader = turns
+        .iter()
+        .map(|tw| refine_one(mesh, views, grads, &start.compose(tw), &short))
+        .filter_map(|r| score(&r).map(|s| (s, r)))
+        .fold(None, |best: Option<(f64, Refined)>, (s, r)| match best {
+            Some((b, _)) if b >= s => best,
+            _ => Some((s, r)),
+        });
+    // With the search off nothing was scored: the start's own is scored the same way.
+    let base_support = base.support.or_else(|| score(&base));
+    let Some((_, lead)) = leader else {
+        return Refined {
+            support: base_support,
+            ..base
+        };
+    };
+    let done = refine_searched(mesh, views, grads, &lead.pose, p);
+    let done_support = done.support.or_else(|| score(&done));
+    match (done_support, base_support) {
+        (Some(a), b) if b.is_none_or(|b| a > b) => Refined {
+            support: Some(a),
+            ..done
+        },
+        _ => Refined {
+            support: base_support,
+            ..base
+        },
+    }
+}
+
 /// `refine_one` from the start and, with the turn search on, from its best-supported turn (or
 /// shift).
 // (a thin part's keypoints lie near its long axis, so a fused pose can be turned tens of degrees

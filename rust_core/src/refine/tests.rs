@@ -267,6 +267,34 @@ fn a_start_turned_about_the_long_axis_is_found_by_the_turn_search() {
 }
 
 #[test]
+fn a_start_turned_about_an_axis_comes_home_from_the_given_turn_that_undoes_it() {
+    // The refinement alone gives the 40 deg start back (too few pixels agree); of the turns given
+    // (model frame, about the long axis), the one undoing it converges and is the best supported,
+    // while a start already home stays home.
+    let (mesh, truth, cams, depths, start) = l_part_turned_40_deg_about_its_long_axis();
+    let v = views(&cams, &depths);
+    let p = DepthRefineParams {
+        min_pixels: 3000,
+        search_iterations: 10,
+        ..to_convergence()
+    };
+    let about = |deg: f64| {
+        let ra = axis_angle(&mesh.axes[0], deg.to_radians());
+        Pose::new(ra, mesh.centroid - ra * mesh.centroid)
+    };
+    let plain = &refine_depth_turned(&mesh, &v, &[start], &p, &[]).unwrap()[0];
+    assert!(!plain.success && plain.pose == start && plain.support.is_none());
+    let turns = [about(40.0), about(-40.0)];
+    let r = &refine_depth_turned(&mesh, &v, &[start, off(&truth)], &p, &turns).unwrap();
+    assert!(r[0].success && r[0].support.is_some(), "{:?}", r[0]);
+    assert_near(&r[0], &truth, 0.02, 0.02);
+    assert_near(&r[1], &truth, 0.02, 0.02);
+    let bad = [Pose::new(Matrix3::identity() * f64::NAN, Vector3::zeros())];
+    let e = refine_depth_turned(&mesh, &v, &[start], &p, &bad).unwrap_err();
+    assert!(e.to_string().contains("turns[0]"), "{e}");
+}
+
+#[test]
 fn a_start_slid_along_the_long_axis_is_brought_home_by_the_searchs_shifts() {
     // Slid 14 mm along the L's long axis: its own refinement stalls ~4 mm short (the slab's
     // depth agrees all along it), and no turn about the centroid undoes a slide; a shift of
