@@ -87,3 +87,30 @@ def test_camera_errors_move_the_believed_poses_by_the_configured_amounts_and_rep
     assert np.mean(angles) == pytest.approx(0.2 * np.sqrt(8 / np.pi), rel=0.15)  # chi with 3 dof, std 0.2
     again = believed_views(views, CameraErrorConfig(translation_mm=1.0, rotation_deg=0.2), 3)
     assert all(np.array_equal(a.t_w2c, b.t_w2c) for a, b in zip(noisy, again, strict=True))
+
+
+def test_the_estimator_refines_a_part_nearly_of_revolution_from_turns_about_its_axis_and_others_from_none():
+    import trimesh
+
+    import rust_core
+    from binsight.cad.symmetry import about_point, rotation
+    from binsight.estimate.estimator import Estimator
+    from binsight.estimate.part import ObjectModel
+
+    def part(mesh: trimesh.Trimesh, symmetries: dict) -> ObjectModel:
+        pts, fi = trimesh.sample.sample_surface_even(mesh, 2000, seed=0)
+        return ObjectModel(1, 44.0, pts[:8], pts, rust_core.ModelIndex(pts, mesh.face_normals[fi]), symmetries,
+                           "add_sym", mesh)
+
+    c4 = {"symmetries_discrete": [about_point(rotation(np.array([0.0, 0.0, 1.0]), k * np.pi / 2), np.zeros(3))
+                                  .reshape(-1).tolist() for k in (1, 2, 3)], "symmetries_continuous": []}
+    studs = [trimesh.creation.box(extents=(2.0, 2.0, 2.0)).apply_translation((15.0 * np.cos(a), 15.0 * np.sin(a), 0))
+             for a in np.arange(4) * np.pi / 2]
+    nozzle = trimesh.util.concatenate([trimesh.creation.cylinder(radius=15.0, height=30.0, sections=96), *studs])
+    vc = ValidateConfig()
+    turns = Estimator(None, part(nozzle, c4), vc, log=lambda *_: None).turns
+    assert turns.shape == (vc.depth_refine.axis_turns - 1, 4, 4)
+    block = trimesh.creation.box(extents=(40.0, 40.0, 10.0))
+    assert Estimator(None, part(block, c4), vc, log=lambda *_: None).turns is None
+    off = vc.model_copy(update={"depth_refine": vc.depth_refine.model_copy(update={"axis_turns": 0})})
+    assert Estimator(None, part(nozzle, c4), off, log=lambda *_: None).turns is None

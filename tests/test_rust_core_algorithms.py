@@ -578,7 +578,7 @@ def test_every_depth_refine_setting_of_the_config_reaches_refine_depth():
                             search_crease_deg=40.0, crease_weight=2.0, crease_focal_px=700.0,
                             crease_clear_px=2.0)
     params = depth_refine_params(cfg)
-    # all but what depth_refined and the Estimator read: enabled, the merge radius, the band diameter, the axis turns' two
+    # all but what depth_refined and the Estimator read: enabled, merge radius, band diameter, the axis turns' two
     assert len(DEPTH_REFINE_PARAMS) == len(DepthRefineConfig.model_fields) - 5
     assert params.keep_last_supported is True
     assert (params.search_steps, params.search_step_deg) == (2, 10.0)
