@@ -13,6 +13,7 @@ from __future__ import annotations
 import numpy as np
 import trimesh
 from scipy.spatial import cKDTree
+from scipy.spatial.transform import Rotation
 
 from binsight.cad.symmetry import about_point, rotation
 
@@ -34,9 +35,7 @@ def near_symmetry_twins(
     out = []
     for ax in axes:
         T = half_turn(ax)
-        turned = pts @ T[:3, :3].T
-        d = 0.5 * (tree.query(turned)[0].mean() + cKDTree(turned).query(pts)[0].mean())
-        if d <= max_fraction * diameter:
+        if surface_gap(pts, tree, T) <= max_fraction * diameter:
             out.append(T)
     return np.array(out).reshape(-1, 4, 4)
 
@@ -51,10 +50,7 @@ def axis_turns(mesh: trimesh.Trimesh, symmetries: dict | None, diameter: float, 
         return np.zeros((0, 4, 4))
     direction, point, step = axis
     pts, _ = trimesh.sample.sample_surface_even(mesh, samples, seed=1)
-    T = about_point(rotation(direction, step / 2), point)
-    turned = pts @ T[:3, :3].T + T[:3, 3]
-    d = 0.5 * (cKDTree(pts).query(turned)[0].mean() + cKDTree(turned).query(pts)[0].mean())
-    if d > max_fraction * diameter:
+    if surface_gap(pts, cKDTree(pts), about_point(rotation(direction, step / 2), point)) > max_fraction * diameter:
         return np.zeros((0, 4, 4))
     return np.array([about_point(rotation(direction, k * step / steps), point) for k in range(1, steps)])
 
@@ -67,8 +63,14 @@ def rotation_axis(symmetries: dict | None) -> tuple[np.ndarray, np.ndarray, floa
         S = np.asarray(m, float).reshape(4, 4)
         angle = np.arccos(np.clip((np.trace(S[:3, :3]) - 1) / 2, -1, 1))
         if angle > 1e-3 and (best is None or angle < best[2]):
-            w, V = np.linalg.eig(S[:3, :3])
-            direction = np.real(V[:, np.argmin(abs(w - 1))])
-            point = np.linalg.lstsq(np.eye(3) - S[:3, :3], S[:3, 3], rcond=None)[0]
-            best = (direction / np.linalg.norm(direction), point, float(angle))
+            rv = Rotation.from_matrix(S[:3, :3]).as_rotvec()
+            point = np.linalg.lstsq(np.eye(3) - S[:3, :3], S[:3, 3], rcond=None)[0]  # on the axis
+            best = (rv / np.linalg.norm(rv), point, float(angle))
     return best
+
+
+def surface_gap(pts: np.ndarray, tree: cKDTree, T: np.ndarray) -> float:
+    """Mean nearest-neighbour distance between surface samples `pts` (indexed by `tree`) and the same
+    samples moved by the 4x4 `T`, both ways."""
+    moved = pts @ T[:3, :3].T + T[:3, 3]
+    return 0.5 * (tree.query(moved)[0].mean() + cKDTree(moved).query(pts)[0].mean())
