@@ -61,11 +61,11 @@ def rotation_axis(symmetries: dict | None) -> tuple[np.ndarray, np.ndarray, floa
     best = None
     for m in (symmetries or {}).get("symmetries_discrete", []):
         S = np.asarray(m, float).reshape(4, 4)
-        angle = np.arccos(np.clip((np.trace(S[:3, :3]) - 1) / 2, -1, 1))
+        rv = Rotation.from_matrix(S[:3, :3]).as_rotvec()
+        angle = float(np.linalg.norm(rv))
         if angle > 1e-3 and (best is None or angle < best[2]):
-            rv = Rotation.from_matrix(S[:3, :3]).as_rotvec()
             point = np.linalg.lstsq(np.eye(3) - S[:3, :3], S[:3, 3], rcond=None)[0]  # on the axis
-            best = (rv / np.linalg.norm(rv), point, float(angle))
+            best = (rv / angle, point, angle)
     return best
 
 
