@@ -4,7 +4,7 @@ them: single-view, pose fusion, PPF, ours and the oracle; the correct-detection 
 (ADD over the symmetries for discrete ones), the mean mm and degrees of the correct, AP, and the
 precision at 50% and 80% recall. Two parts also run with diffuse instead of metal material.
 
-    .venv/bin/python bench/bench_parts.py [--parts bracket nut ...] [--diffuse bracket gear]
+    .venv/bin/python bench/bench_parts.py [--parts bracket nut ...] [--diffuse eyebolt nut]
                                           [--out out/bench_parts] [--tuning] [--keep] [--set k=v ...]
 
 Test hygiene: the report's test scenes are drawn at TEST_SEED, fixed before any run and used for this
@@ -83,8 +83,9 @@ def _keep(part: str, out: Path, summary: dict) -> None:
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--parts", nargs="+", default=list(PARTS), choices=list(PARTS))
-    ap.add_argument("--diffuse", nargs="*", default=["bracket", "gear"], choices=list(PARTS))
+    ap.add_argument("--parts", nargs="*", default=list(PARTS), choices=list(PARTS), help="none: the diffuse lines only")
+    # the two parts whose recipe is quickest (58 and 72 min metal), so both diffuse lines fit one afternoon
+    ap.add_argument("--diffuse", nargs="*", default=["eyebolt", "nut"], choices=list(PARTS))
     ap.add_argument("--config", default=str(REPO / "configs" / "fit.yaml"))
     ap.add_argument("--out", default="out/bench_parts")
     ap.add_argument("--tuning", action="store_true", help=f"test scenes at seed {TUNING_SEED}, into OUT_tuning")
