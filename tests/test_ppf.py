@@ -7,7 +7,7 @@ from synthetic_bop import make_dataset
 import rust_core
 from binsight.config.validate import PpfConfig
 from binsight.io.bop_scene import load_scene, scene_dirs
-from binsight.pose.ppf import ppf_estimates, train_model, world_cloud
+from binsight.pose.ppf import ppf_estimates, rigid, train_model, world_cloud
 
 
 def test_ppf_finds_most_parts_of_a_synthetic_scene_from_exact_depth(tmp_path):
@@ -28,3 +28,19 @@ def test_ppf_finds_most_parts_of_a_synthetic_scene_from_exact_depth(tmp_path):
         err = min(rust_core.pose_errors(e.R, e.t, R, t, pts)["add"] for e in est)
         found += err < 0.1 * d
     assert found >= 3, f"{found} of {len(scene.R_m2w)} parts within 0.1 d"
+
+
+def test_a_drifted_ppf_pose_becomes_its_nearest_rotation_and_a_mirrored_or_nan_one_is_dropped():
+    from scipy.spatial.transform import Rotation
+
+    pose = np.eye(4)
+    pose[:3, :3] = Rotation.from_rotvec([0.3, -0.2, 0.5]).as_matrix() * 1.003  # 3e-3 off orthonormal
+    pose[:3, 3] = [10.0, -4.0, 600.0]
+    R, t = rigid(pose)
+    assert np.allclose(R.T @ R, np.eye(3), atol=1e-12) and np.linalg.det(R) > 0
+    assert np.allclose(R, pose[:3, :3] / 1.003, atol=1e-9) and np.array_equal(t, pose[:3, 3])
+    rust_core.pose_errors(R, t, R, t, np.zeros((1, 3)))  # rust_core takes it as a rotation
+    mirrored, nan = pose.copy(), pose.copy()
+    mirrored[:3, 2] *= -1
+    nan[0, 3] = np.nan
+    assert rigid(mirrored) is None and rigid(nan) is None

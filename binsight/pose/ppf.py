@@ -9,6 +9,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 import trimesh
+from scipy.spatial.transform import Rotation
 
 import rust_core
 from binsight.config.validate import PpfConfig
@@ -74,8 +75,20 @@ def ppf_estimates(model: PpfModel, cloud: np.ndarray, viewpoint: np.ndarray, cfg
     _, results = icp.registerModelToScene(model.cloud, scene, results)
     views = list(range(n_views))
     # Confidence: v / (v + 1) of the votes v, in [0, 1) like ours; only its ranking means anything.
-    return [Estimate(R=np.asarray(r.pose)[:3, :3].copy(), t=np.asarray(r.pose)[:3, 3].copy(),
-                     confidence=float(r.numVotes) / (float(r.numVotes) + 1.0), uncertainty=float(r.residual),
-                     rmse=float(r.residual),
-                     inlier_fraction=float("nan"), views=views)
-            for r in results]
+    out = []
+    for r in results:
+        if (pose := rigid(np.asarray(r.pose, float))) is not None:
+            out.append(Estimate(R=pose[0], t=pose[1], confidence=float(r.numVotes) / (float(r.numVotes) + 1.0),
+                                uncertainty=float(r.residual), rmse=float(r.residual), inlier_fraction=float("nan"),
+                                views=views))
+    return out
+
+
+def rigid(pose: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+    """A 4x4 pose's nearest rotation and its translation; None if it is not finite or mirrors."""
+    # OpenCV's ICP composes its updates in float, so its rotations drift off orthonormal (by over 1e-3
+    # on a diffuse eye bolt's pile, which rust_core refuses).
+    R, t = pose[:3, :3], pose[:3, 3]
+    if not (np.isfinite(pose).all() and np.linalg.det(R) > 0):
+        return None
+    return Rotation.from_matrix(R).as_matrix(), t.copy()
