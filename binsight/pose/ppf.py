@@ -86,8 +86,8 @@ def ppf_estimates(model: PpfModel, cloud: np.ndarray, viewpoint: np.ndarray, cfg
 
 def rigid(pose: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
     """A 4x4 pose's nearest rotation and its translation; None if it is not finite or mirrors."""
-    # OpenCV's ICP composes its updates in float, so its rotations drift off orthonormal (by over 1e-3
-    # on a diffuse eye bolt's pile, which rust_core refuses).
+    # OpenCV's ICP composes its updates in float: on a diffuse eye bolt's pile one of its rotations was
+    # more than rust_core's 1e-3 off a rotation matrix (refused, ending validate).
     R, t = pose[:3, :3], pose[:3, 3]
     if not (np.isfinite(pose).all() and np.linalg.det(R) > 0):
         return None
