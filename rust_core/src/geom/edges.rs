@@ -116,25 +116,40 @@ impl Gradient {
         // Bounded, as the band it follows can be any ratio wide: past MAX_REACH_PX it has left any crop.
         let m = (reach.clamp(0.0, MAX_REACH_PX) / STEP).round() as i64 + HALF;
         let len = 2 * m as usize + 1;
-        let mut stack = [0f64; ON_STACK];
+        let at = |i: i64| (p.0 + i as f64 * STEP * n.0, p.1 + i as f64 * STEP * n.1);
+        // The samples lie on a segment and the image is convex: both ends inside, all inside.
+        let ((ua, va), (ub, vb)) = (at(-m), at(m));
+        if !(self.inside(ua, va) && self.inside(ub, vb)) {
+            return None;
+        }
+        let mut stack = [f64::NAN; ON_STACK];
         let mut heap = Vec::new();
         let g: &mut [f64] = if len <= ON_STACK {
             &mut stack[..len]
         } else {
-            heap.resize(len, 0.0);
+            heap.resize(len, f64::NAN);
             &mut heap
         };
-        for (slot, i) in g.iter_mut().zip(-m..=m) {
-            let s = i as f64 * STEP;
-            let (gx, gy) = self.sample(p.0 + s * n.0, p.1 + s * n.1)?;
-            *slot = (gx * n.0 + gy * n.1).abs();
-        }
+        // Sampled on demand (NaN: not yet): the nearest edge is usually found a pixel or two out.
+        let value = |g: &mut [f64], slot: usize| {
+            if g[slot].is_nan() {
+                let (u, v) = at(slot as i64 - m);
+                let (gx, gy) = self.sample_inside(u, v);
+                g[slot] = (gx * n.0 + gy * n.1).abs();
+            }
+            g[slot]
+        };
+        // Outward from p, the lower side first on ties: the local maximum nearest to p.
         let mut best: Option<usize> = None;
-        for i in HALF as usize..g.len() - HALF as usize {
-            if g[i] >= min_gradient && g[i] >= g[i - 1] && g[i] > g[i + 1] {
-                let off = |j: usize| (j as i64 - m).abs();
-                if best.is_none_or(|b| off(i) < off(b)) {
+        'out: for k in 0..=(m - HALF) as usize {
+            for i in [m as usize - k, m as usize + k] {
+                let gi = value(g, i);
+                if gi >= min_gradient && gi >= value(g, i - 1) && gi > value(g, i + 1) {
                     best = Some(i);
+                    break 'out;
+                }
+                if k == 0 {
+                    break;
                 }
             }
         }
@@ -142,6 +157,9 @@ impl Gradient {
         let mut c = best? as f64;
         for _ in 0..4 {
             let i = (c.round() as usize).clamp(HALF as usize, g.len() - 1 - HALF as usize);
+            for j in i - HALF as usize..=i + HALF as usize {
+                value(g, j);
+            }
             let win = &g[i - HALF as usize..=i + HALF as usize];
             let base = win.iter().cloned().fold(f64::MAX, f64::min);
             let (mut sw, mut sx) = (0.0, 0.0);

@@ -105,7 +105,8 @@ fn draw_triangle(
     let (iza, izb, izc) = (1.0 / a.2, 1.0 / b.2, 1.0 / c.2);
     for y in y0..=y1 {
         let py = y as f64;
-        for x in x0..=x1 {
+        let (xa, xb) = row_span([a, b, c], py, x0, x1);
+        for x in xa..=xb {
             let px = x as f64;
             // Barycentric weights; all of one sign inside. Ties on shared edges go to both
             // triangles, which is harmless for a z-buffer.
@@ -125,6 +126,38 @@ fn draw_triangle(
             }
         }
     }
+}
+
+/// The columns of row `py` within `x0..=x1` that can lie inside the triangle, a pixel wider each
+/// side than the edges' crossings (the exact test decides; thin triangles span few of their box's
+/// pixels). An edge nearly parallel to the row narrows nothing: its crossing is ill-conditioned.
+fn row_span([a, b, c]: [Projected; 3], py: f64, x0: i64, x1: i64) -> (i64, i64) {
+    let (mut lo, mut hi) = (x0 as f64, x1 as f64);
+    let inside_sign = ((b.0 - a.0) * (c.1 - a.1) - (b.1 - a.1) * (c.0 - a.0)).signum();
+    for (p, q) in [(b, c), (c, a), (a, b)] {
+        // The edge function (q.0 - x)(r.1 - py) - ... is linear in x: e(x) = alpha + beta x.
+        let beta = p.1 - q.1;
+        let (s, t) = (p.0 * (q.1 - py), (p.1 - py) * q.0);
+        // Rounding moves the crossing by ~1e-16 (|s| + |t|) / |beta| px: keep that well under the margin.
+        let well_posed = beta.abs() > 1e-13 * (s.abs() + t.abs());
+        if !well_posed {
+            continue;
+        }
+        let cross = -(s - t) / beta;
+        if beta * inside_sign > 0.0 {
+            lo = lo.max(cross);
+        } else {
+            hi = hi.min(cross);
+        }
+    }
+    // (f64::max and min skip a NaN crossing, so lo and hi stay numbers)
+    if lo > hi {
+        return (1, 0);
+    }
+    (
+        (lo.floor() as i64 - 1).max(x0),
+        (hi.ceil() as i64 + 1).min(x1),
+    )
 }
 
 /// All instances together (visible surfaces) and, when asked, each alone (amodal masks).
@@ -209,6 +242,78 @@ pub fn check_instance(inst: &Instance) -> Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::geom::transform::Rng;
+
+    #[test]
+    fn row_spans_skip_no_pixel_the_whole_box_would_draw() {
+        // Every pixel of the triangle's box tested, as without spans: slivers, edges near the
+        // row direction, and far-out vertices, each drawn both ways into the same buffers.
+        let mut rng = Rng::new(11);
+        let (w, h) = (64, 48);
+        for n in 0..3000 {
+            let spread = [5.0, 40.0, 1e5][n % 3];
+            let mut v = || {
+                (
+                    rng.uniform() * spread - spread / 2.0 + 32.0,
+                    rng.uniform() * 40.0,
+                    100.0 + rng.uniform(),
+                )
+            };
+            let tri = [
+                v(),
+                v(),
+                if n % 7 == 0 {
+                    let a = v();
+                    (a.0, a.1 + 1e-9, a.2)
+                } else {
+                    v()
+                },
+            ];
+            let (mut d0, mut i0) = (vec![0f32; w * h], vec![-1i32; w * h]);
+            draw_triangle(tri, 1, w, h, &mut d0, &mut i0);
+            let (mut d1, mut i1) = (vec![0f32; w * h], vec![-1i32; w * h]);
+            draw_triangle_whole_box(tri, 1, w, h, &mut d1, &mut i1);
+            assert_eq!((d0, i0), (d1, i1), "{tri:?}");
+        }
+    }
+
+    /// `draw_triangle` testing every pixel of the box (what the row spans must agree with).
+    fn draw_triangle_whole_box(
+        [a, b, c]: [Projected; 3],
+        id: i32,
+        width: usize,
+        height: usize,
+        depth: &mut [f32],
+        index: &mut [i32],
+    ) {
+        let area = (b.0 - a.0) * (c.1 - a.1) - (b.1 - a.1) * (c.0 - a.0);
+        if area.abs() < 1e-12 {
+            return;
+        }
+        let x0 = a.0.min(b.0).min(c.0).ceil().max(0.0) as i64;
+        let x1 = a.0.max(b.0).max(c.0).floor().min(width as f64 - 1.0) as i64;
+        let y0 = a.1.min(b.1).min(c.1).ceil().max(0.0) as i64;
+        let y1 = a.1.max(b.1).max(c.1).floor().min(height as f64 - 1.0) as i64;
+        let inv = 1.0 / area;
+        let (iza, izb, izc) = (1.0 / a.2, 1.0 / b.2, 1.0 / c.2);
+        for y in y0..=y1 {
+            for x in x0..=x1 {
+                let (px, py) = (x as f64, y as f64);
+                let w0 = ((b.0 - px) * (c.1 - py) - (b.1 - py) * (c.0 - px)) * inv;
+                let w1 = ((c.0 - px) * (a.1 - py) - (c.1 - py) * (a.0 - px)) * inv;
+                let w2 = 1.0 - w0 - w1;
+                if w0 < 0.0 || w1 < 0.0 || w2 < 0.0 {
+                    continue;
+                }
+                let z = 1.0 / (w0 * iza + w1 * izb + w2 * izc);
+                let i = y as usize * width + x as usize;
+                if index[i] < 0 || (z as f32) < depth[i] {
+                    depth[i] = z as f32;
+                    index[i] = id;
+                }
+            }
+        }
+    }
 
     fn square(z: f64, half: f64) -> (Vec<[f64; 3]>, Vec<[usize; 3]>) {
         (
