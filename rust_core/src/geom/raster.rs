@@ -83,12 +83,27 @@ fn project(k: &Matrix3<f64>, inst: &Instance) -> Vec<Option<Projected>> {
 
 /// Z-buffers one projected triangle: each pixel inside it takes `id` where it is nearer.
 fn draw_triangle(
-    [a, b, c]: [Projected; 3],
+    tri: [Projected; 3],
     id: i32,
     width: usize,
     height: usize,
     depth: &mut [f32],
     index: &mut [i32],
+) {
+    draw_triangle_in(tri, id, (width, height), depth, index, row_span);
+}
+
+/// The columns of one row (triangle, row, box columns) that may hold the triangle's pixels.
+type Span = fn([Projected; 3], f64, i64, i64) -> (i64, i64);
+
+/// [`draw_triangle`], testing each row's pixels within `span`.
+fn draw_triangle_in(
+    [a, b, c]: [Projected; 3],
+    id: i32,
+    (width, height): (usize, usize),
+    depth: &mut [f32],
+    index: &mut [i32],
+    span: Span,
 ) {
     let area = (b.0 - a.0) * (c.1 - a.1) - (b.1 - a.1) * (c.0 - a.0);
     if area.abs() < 1e-12 {
@@ -105,7 +120,7 @@ fn draw_triangle(
     let (iza, izb, izc) = (1.0 / a.2, 1.0 / b.2, 1.0 / c.2);
     for y in y0..=y1 {
         let py = y as f64;
-        let (xa, xb) = row_span([a, b, c], py, x0, x1);
+        let (xa, xb) = span([a, b, c], py, x0, x1);
         for x in xa..=xb {
             let px = x as f64;
             // Barycentric weights; all of one sign inside. Ties on shared edges go to both
@@ -135,7 +150,7 @@ fn row_span([a, b, c]: [Projected; 3], py: f64, x0: i64, x1: i64) -> (i64, i64) 
     let (mut lo, mut hi) = (x0 as f64, x1 as f64);
     let inside_sign = ((b.0 - a.0) * (c.1 - a.1) - (b.1 - a.1) * (c.0 - a.0)).signum();
     for (p, q) in [(b, c), (c, a), (a, b)] {
-        // The edge function (q.0 - x)(r.1 - py) - ... is linear in x: e(x) = alpha + beta x.
+        // The edge function (p.0 - x)(q.1 - py) - (p.1 - py)(q.0 - x) is linear in x: s - t + beta x.
         let beta = p.1 - q.1;
         let (s, t) = (p.0 * (q.1 - py), (p.1 - py) * q.0);
         // Rounding moves the crossing by ~1e-16 (|s| + |t|) / |beta| px: keep that well under the margin.
@@ -272,46 +287,8 @@ mod tests {
             let (mut d0, mut i0) = (vec![0f32; w * h], vec![-1i32; w * h]);
             draw_triangle(tri, 1, w, h, &mut d0, &mut i0);
             let (mut d1, mut i1) = (vec![0f32; w * h], vec![-1i32; w * h]);
-            draw_triangle_whole_box(tri, 1, w, h, &mut d1, &mut i1);
+            draw_triangle_in(tri, 1, (w, h), &mut d1, &mut i1, |_, _, x0, x1| (x0, x1));
             assert_eq!((d0, i0), (d1, i1), "{tri:?}");
-        }
-    }
-
-    /// `draw_triangle` testing every pixel of the box (what the row spans must agree with).
-    fn draw_triangle_whole_box(
-        [a, b, c]: [Projected; 3],
-        id: i32,
-        width: usize,
-        height: usize,
-        depth: &mut [f32],
-        index: &mut [i32],
-    ) {
-        let area = (b.0 - a.0) * (c.1 - a.1) - (b.1 - a.1) * (c.0 - a.0);
-        if area.abs() < 1e-12 {
-            return;
-        }
-        let x0 = a.0.min(b.0).min(c.0).ceil().max(0.0) as i64;
-        let x1 = a.0.max(b.0).max(c.0).floor().min(width as f64 - 1.0) as i64;
-        let y0 = a.1.min(b.1).min(c.1).ceil().max(0.0) as i64;
-        let y1 = a.1.max(b.1).max(c.1).floor().min(height as f64 - 1.0) as i64;
-        let inv = 1.0 / area;
-        let (iza, izb, izc) = (1.0 / a.2, 1.0 / b.2, 1.0 / c.2);
-        for y in y0..=y1 {
-            for x in x0..=x1 {
-                let (px, py) = (x as f64, y as f64);
-                let w0 = ((b.0 - px) * (c.1 - py) - (b.1 - py) * (c.0 - px)) * inv;
-                let w1 = ((c.0 - px) * (a.1 - py) - (c.1 - py) * (a.0 - px)) * inv;
-                let w2 = 1.0 - w0 - w1;
-                if w0 < 0.0 || w1 < 0.0 || w2 < 0.0 {
-                    continue;
-                }
-                let z = 1.0 / (w0 * iza + w1 * izb + w2 * izc);
-                let i = y as usize * width + x as usize;
-                if index[i] < 0 || (z as f32) < depth[i] {
-                    depth[i] = z as f32;
-                    index[i] = id;
-                }
-            }
         }
     }
 
