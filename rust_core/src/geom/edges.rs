@@ -69,16 +69,11 @@ impl Gradient {
         Gradient { width, height, g }
     }
 
-    /// Bilinear gradient at (u, v) (pixel centres at integers); `None` outside the image.
-    pub fn sample(&self, u: f64, v: f64) -> Option<(f64, f64)> {
-        self.inside(u, v).then(|| self.sample_inside(u, v))
-    }
-
     fn inside(&self, u: f64, v: f64) -> bool {
         u >= 0.0 && v >= 0.0 && u <= (self.width - 1) as f64 && v <= (self.height - 1) as f64
     }
 
-    /// [`Gradient::sample`] at a point known to be inside the image.
+    /// Bilinear gradient at (u, v) (pixel centres at integers), a point inside the image.
     fn sample_inside(&self, u: f64, v: f64) -> (f64, f64) {
         // u, v >= 0 here, so truncation is the floor (and no libm call).
         let (x0, y0) = (u as usize, v as usize);
