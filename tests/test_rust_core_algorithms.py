@@ -566,6 +566,30 @@ def test_the_configs_turn_search_brings_home_a_shiny_part_turned_past_the_refine
         assert add_error(r["R"], r["t"], Rg, tg, V) < 0.1 and rot_err_deg(r["R"], Rg) < 0.3
 
 
+def test_a_pose_far_less_confident_than_the_best_is_refined_without_the_turn_search():
+    from binsight.config.validate import DepthRefineConfig
+    from binsight.pose.fusion import Estimate, depth_refine_params, depth_refined
+
+    V, F = l_part_mesh()
+    Rg, tg = gt_pose(0.8, [0.0, 0.0, 0.0])
+    views = shiny_l_part_views(Rg, tg)
+    c = V.mean(0)
+    Ra = rot([1, 0, 0], math.radians(10))
+    R0, t0 = Rg @ Ra, tg + Rg @ (c - Ra @ c)
+    cams, depths, grays = [{k: v[k] for k in ("cam_K", "cam_R_w2c", "cam_t_w2c")} for v in views], \
+        [v["depth"] for v in views], [v["gray"] for v in views]
+    cfg = DepthRefineConfig(duplicate_radius_fraction=0.0)
+    (searched,) = rust_core.refine_depth(views, V, F, [(R0, t0)], depth_refine_params(cfg))
+    (plain,) = rust_core.refine_depth(views, V, F, [(R0, t0)], depth_refine_params(cfg, search=False))
+    assert searched["success"] and plain["success"] and not np.array_equal(searched["R"], plain["R"])
+    est = [Estimate(R0, t0, c, 0.0, 0.0, 1.0, [0]) for c in (1.0, 0.005)]
+    best, weak = depth_refined(est, cams, depths, grays, V, F, cfg)
+    assert np.array_equal(best.R, searched["R"]) and np.array_equal(weak.R, plain["R"])
+    assert weak.support == plain["support"] is not None
+    every = depth_refined(est, cams, depths, grays, V, F, cfg.model_copy(update={"search_min_confidence_ratio": 0.0}))
+    assert all(np.array_equal(e.R, searched["R"]) for e in every)
+
+
 def test_every_depth_refine_setting_of_the_config_reaches_refine_depth():
     from binsight.config.validate import DepthRefineConfig
     from binsight.pose.fusion import DEPTH_REFINE_PARAMS, depth_refine_params
@@ -578,8 +602,9 @@ def test_every_depth_refine_setting_of_the_config_reaches_refine_depth():
                             search_crease_deg=40.0, crease_weight=2.0, crease_focal_px=700.0,
                             crease_clear_px=2.0)
     params = depth_refine_params(cfg)
-    # all but what depth_refined and the Estimator read: enabled, merge radius, band diameter, the axis turns' two
-    assert len(DEPTH_REFINE_PARAMS) == len(DepthRefineConfig.model_fields) - 5
+    # all but what depth_refined and the Estimator read: enabled, merge radius, band diameter, the axis turns'
+    # two, the search's confidence ratio
+    assert len(DEPTH_REFINE_PARAMS) == len(DepthRefineConfig.model_fields) - 6
     assert params.keep_last_supported is True
     assert (params.search_steps, params.search_step_deg) == (2, 10.0)
     assert params.search_refine_each is False

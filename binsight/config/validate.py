@@ -36,6 +36,7 @@ class FusionConfig(Section):
     )
     icp_max_corr_dist_mm: float = Field(10.0, gt=0, le=200, description="ICP's largest correspondence distance, in mm.")
     icp_max_points: int = Field(1000, ge=0, description="Cloud points ICP uses at most; 0 = all.")
+    icp_max_iterations: int = Field(30, ge=1, le=1000, description="ICP's iterations at most, from each start.")
     icp_coarse_points: int = Field(
         250, ge=0, description="Points ICP iterates on until its correspondence distance settles, then on all; 0 = all."
     )
@@ -170,6 +171,13 @@ class DepthRefineConfig(Section):
         ge=0,
         description="Search only where the start's refinement ends with fewer agreeing pixels (for a part of the "
         "bracket's size; scaled with band_diameter_mm); 0 = everywhere.",
+    )
+    search_min_confidence_ratio: float = Field(
+        0.01,
+        ge=0,
+        le=1,
+        description="Search only poses at least this fraction as confident as the call's most confident one (the "
+        "rest are nearly all wrong estimates, which no turn brings home); 0 = every pose.",
     )
     search_rounds: int = Field(
         3, ge=1, le=10, description="While a turn wins, search again about the winner, up to this many rounds."

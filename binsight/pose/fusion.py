@@ -43,6 +43,7 @@ POSE_PARAMS = {
     "cloud_keep_fraction": "cloud_keep_fraction",
     "icp_max_corr_dist_mm": "max_corr_dist",
     "icp_max_points": "max_points",
+    "icp_max_iterations": "max_iterations",
     "icp_coarse_points": "coarse_points",
     "w_kp": "w_kp",
     "w_rmse": "w_rmse",
@@ -122,14 +123,16 @@ def pose_fusion(per_view: dict[int, list[Estimate]], diameter: float, radius_fra
     return clusters
 
 
-def depth_refine_params(cfg: DepthRefineConfig, diameter: float = 0.0) -> rust_core.DepthRefineParams:
+def depth_refine_params(cfg: DepthRefineConfig, diameter: float = 0.0,
+                        search: bool = True) -> rust_core.DepthRefineParams:
     """rust_core.refine_depth's parameters from `validate.depth_refine`, the bands scaled to a part
-    of `diameter` mm (0 = as configured)."""
+    of `diameter` mm (0 = as configured); `search=False`: the turn search only where the pose's own
+    refinement fails."""
     kw = {field: getattr(cfg, key) for key, field in DEPTH_REFINE_PARAMS.items()}
     scale = band_scale(cfg.band_diameter_mm, diameter)
     kw["tau_start"], kw["tau_end"] = cfg.tau_start_mm * scale, cfg.tau_end_mm * scale
     # "barely seen" is relative to the part's image area, which goes with its diameter squared
-    kw["search_below_pixels"] = round(cfg.search_below_pixels * scale**2)
+    kw["search_below_pixels"] = round(cfg.search_below_pixels * scale**2) if search else 1
     kw["edge_kernel_px"] = cfg.edge_kernel_px * edge_scale(cfg.band_diameter_mm, diameter)
     return rust_core.DepthRefineParams(**kw)
 
@@ -164,15 +167,31 @@ def depth_refined(estimates: list[Estimate], cameras: list[dict], depths: list[n
     frame, binsight/cad/twins.py axis_turns), the best supported kept; a pose the refinement cannot use
     (too few agreeing pixels) stays. Confidences are the method's own. Estimates the refinement brings
     within `depth_refine.duplicate_radius_fraction` x `diameter` of one another are then merged
-    (merge_duplicates; diameter 0 = never)."""
+    (merge_duplicates; diameter 0 = never). Poses far less confident than the best are refined without
+    the turn search (search_worthy): measured, nearly all are wrong estimates, and their search took
+    most of the refinement's time (docs/method.md 7.5)."""
     if not cfg.enabled or not estimates:
         return estimates
     views = refine_views(cameras, depths, grays)
-    out = rust_core.refine_depth(views, mesh_vertices, mesh_faces, [(e.R, e.t) for e in estimates],
-                                 depth_refine_params(cfg, diameter), turns)
+    searched = search_worthy([e.confidence for e in estimates], cfg.search_min_confidence_ratio)
+    out: list[dict] = [{}] * len(estimates)
+    for search in (True, False):
+        todo = [i for i, s in enumerate(searched) if s == search]
+        if todo:
+            poses = [(estimates[i].R, estimates[i].t) for i in todo]
+            got = rust_core.refine_depth(views, mesh_vertices, mesh_faces, poses,
+                                         depth_refine_params(cfg, diameter, search), turns)
+            for i, r in zip(todo, got, strict=True):
+                out[i] = r
     refined = [replace(e, R=np.asarray(r["R"]), t=np.asarray(r["t"]), support=r["support"]) if r["success"] else e
                for e, r in zip(estimates, out, strict=True)]
     return merge_duplicates(refined, cfg.duplicate_radius_fraction * diameter)
+
+
+def search_worthy(confidences: list[float], ratio: float) -> list[bool]:
+    """Which poses get the turn search: those at least `ratio` times as confident as the most confident."""
+    best = max(confidences, default=0.0)
+    return [c >= ratio * best for c in confidences]
 
 
 def merge_duplicates(estimates: list[Estimate], radius: float) -> list[Estimate]:
