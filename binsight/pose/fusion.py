@@ -44,6 +44,7 @@ POSE_PARAMS = {
     "icp_max_corr_dist_mm": "max_corr_dist",
     "icp_max_points": "max_points",
     "icp_max_iterations": "max_iterations",
+    "icp_hypotheses": "icp_hypotheses",
     "icp_coarse_points": "coarse_points",
     "w_kp": "w_kp",
     "w_rmse": "w_rmse",

@@ -58,7 +58,8 @@ impl Default for PipelineParams {
             },
             cloud_keep_fraction: 0.7,
             cloud_max_uncertainty: f64::INFINITY,
-            icp_hypotheses: 0,
+            // the best two of top_k: as many parts found on the tuning sets at a third less ICP (docs/method.md 7.5)
+            icp_hypotheses: 2,
             max_uncertainty_views: 8,
             weights: ScoreWeights::default(),
             twins: Vec::new(),
