@@ -582,7 +582,7 @@ def test_a_pose_far_less_confident_than_the_best_is_refined_without_the_turn_sea
     (searched,) = rust_core.refine_depth(views, V, F, [(R0, t0)], depth_refine_params(cfg))
     (plain,) = rust_core.refine_depth(views, V, F, [(R0, t0)], depth_refine_params(cfg, search=False))
     assert searched["success"] and plain["success"] and not np.array_equal(searched["R"], plain["R"])
-    est = [Estimate(R0, t0, c, 0.0, 0.0, 1.0, [0]) for c in (1.0, 0.005)]
+    est = [Estimate(R0, t0, conf, 0.0, 0.0, 1.0, [0]) for conf in (1.0, 0.005)]
     best, weak = depth_refined(est, cams, depths, grays, V, F, cfg)
     assert np.array_equal(best.R, searched["R"]) and np.array_equal(weak.R, plain["R"])
     assert weak.support == plain["support"] is not None
