@@ -10,7 +10,8 @@ calls (bench/timing.py). small_gicp's Gauss-Newton stops by itself, and not alwa
 number of iterations from one call to the next, so the ratios compare time per iteration. Model
 indices (kd-trees, small_gicp's normals) are built once outside the timing: rust_core's ModelIndex
 is meant to be reused.
-Goals (issue 6): rust_core ≤ 0.5× Open3D's time and ≤ 1.0× small_gicp's.
+Goals (issue 44): rust_core ≤ 0.5× Open3D's time and ≤ 0.6× small_gicp's per iteration. rust_core's
+closest-point grid is built on its first search (outside the timing, in the warm-up calls).
 """
 
 from __future__ import annotations
@@ -147,7 +148,7 @@ def main() -> int:
     print()
     for n in sorted({r[1] for r in rows}):
         ours = by.get(("rust_core", n))
-        for other, goal in (("open3d 0.20 p2plane", 0.5), ("small_gicp PLANE_ICP", 1.0)):
+        for other, goal in (("open3d 0.20 p2plane", 0.5), ("small_gicp PLANE_ICP", 0.6)):
             if ours and (other, n) in by:
                 ratio = ours / by[(other, n)]
                 print(f"{n:>6} points: rust_core / {other} = {ratio:.2f} per iteration (goal <= {goal})")

@@ -1,23 +1,29 @@
 //! Point-to-plane ICP of a scene cloud against a dense model sampling with normals.
 //!
-//! The model's kd-tree is built once in [`ModelIndex`] and reused by every call (and every
-//! hypothesis). Each iteration's nearest-neighbour search starts from the previous
-//! correspondence's distance as an upper bound ([`KdTree3::nearest_within`]), which prunes most of
-//! the tree once the alignment settles, and stays exact. Scene points are moved into the model frame each iteration, so the tree never
-//! changes. A Tukey biweight on the point-to-plane residual and a correspondence distance that
-//! shrinks as the alignment improves make the estimate robust to residual outliers.
+//! The model's search structures are built once in [`ModelIndex`] and reused by every call (and
+//! every hypothesis): a closest-point grid ([`ClosestGrid`]) answers the queries near the surface,
+//! a kd-tree the rest. Each iteration's nearest-neighbour search starts from the previous
+//! correspondence's distance as an upper bound, which prunes most of the tree once the alignment
+//! settles, and stays exact either way. Scene points are moved into the model frame each
+//! iteration, so neither structure ever changes. A Tukey biweight on the point-to-plane residual
+//! and a correspondence distance that shrinks as the alignment improves make the estimate robust
+//! to residual outliers.
 
 use crate::error::{CoreError, Result};
+use crate::geom::closest_grid::{ClosestGrid, Lookup};
 use crate::geom::kdtree::KdTree3;
 use crate::geom::transform::{check_finite, check_pose, exp_so3, Pose};
 use nalgebra::{Matrix6, Vector3, Vector6};
 use rayon::prelude::*;
+use std::sync::OnceLock;
 
 /// Model points with unit normals and their kd-tree.
 pub struct ModelIndex {
     points: Vec<Vector3<f64>>,
     normals: Vec<Vector3<f64>>,
     tree: KdTree3,
+    /// Built on the first search: most queries are answered by it, the rest by the tree.
+    grid: OnceLock<Option<ClosestGrid>>,
     /// Diagonal of the axis-aligned bounding box: a cheap upper bound on the diameter.
     bbox_diagonal: f64,
 }
@@ -68,6 +74,7 @@ impl ModelIndex {
             points,
             normals: unit,
             tree,
+            grid: OnceLock::new(),
             bbox_diagonal: (hi - lo).norm(),
         })
     }
@@ -97,7 +104,15 @@ impl ModelIndex {
     /// The nearest model point if its squared distance is at most `bound2`.
     #[inline]
     pub fn nearest_within(&self, q: &Vector3<f64>, bound2: f64) -> Option<(usize, f64)> {
-        self.tree.nearest_within(&[q.x, q.y, q.z], bound2)
+        let q = [q.x, q.y, q.z];
+        let grid = self.grid.get_or_init(|| {
+            let pts: Vec<[f64; 3]> = self.points.iter().map(|p| [p.x, p.y, p.z]).collect();
+            ClosestGrid::new(&pts)
+        });
+        match grid.as_ref().map(|g| g.nearest_within(&q, bound2)) {
+            Some(Lookup::Found(hit)) => hit,
+            _ => self.tree.nearest_within(&q, bound2),
+        }
     }
 }
 
