@@ -2,7 +2,7 @@
 16 views of the same scenes: the kept bracket network on 16-view scenes of its preset.
 
     .venv/bin/python bench/bench_estimate.py [--run RUN] [--scenes 2] [--seed 2000] [--views 1 2 4 8 16]
-                                             [--method ours] [--out out/bench_estimate]
+                                             [--method ours] [--out out/bench_estimate] [--repeats 1]
 
 Stages: reading the images, detector, crops, keypoint network, candidates (the network's votes to
 3D), fusion (rust_core.estimate_poses: association, RANSAC, ICP, confidence), re-crop pass,
@@ -38,6 +38,8 @@ def main() -> int:
     ap.add_argument("--method", default="ours", choices=["ours", "single_view", "pose_fusion"])
     ap.add_argument("--out", default="out/bench_estimate")
     ap.add_argument("--set", dest="sets", action="append", default=[])
+    ap.add_argument("--repeats", type=int, default=1,
+                    help="time each view count this often and keep each stage's least (a noisy machine)")
     args = ap.parse_args()
     out = Path(args.out)
     run = kept_run(args.run, out)
@@ -50,12 +52,14 @@ def main() -> int:
     dirs = scene_dirs(data, "test", args.scenes)
     rows = []
     for n in args.views:
-        est.seconds.clear()
-        t0, found = time.perf_counter(), 0
-        for sd in dirs:
-            found += len(est.estimate(load_capture(sd, n), args.method))
-        total = (time.perf_counter() - t0) / len(dirs)
-        per = {k: v / len(dirs) for k, v in est.seconds.items()}
+        total, per = float("inf"), {}
+        for _ in range(args.repeats):
+            est.seconds.clear()
+            t0, found = time.perf_counter(), 0
+            for sd in dirs:
+                found += len(est.estimate(load_capture(sd, n), args.method))
+            total = min(total, (time.perf_counter() - t0) / len(dirs))
+            per = {k: min(per.get(k, float("inf")), v / len(dirs)) for k, v in est.seconds.items()}
         rows.append((n, total, per, found / len(dirs)))
     print(f"\n{args.method}: seconds per scene by stage ({len(dirs)} scenes at seed {args.seed}, {run})")
     print(f"{'views':>5}" + "".join(f"{s:>11.11}" for s in STAGES) + f"{'rest':>8}{'total':>8}{'found':>7}")
