@@ -29,8 +29,6 @@ const PAD_CELLS: f64 = 6.0;
 const CELL_SPACINGS: f64 = 2.0;
 /// The band reaches this many voxels beyond the points.
 const MARGIN_CELLS: f64 = 2.0;
-/// Voxels within this chessboard distance of a voxel holding a point get their exact distance.
-const NEAR_VOXELS: u32 = 4;
 /// Most list entries per point; a set whose lists grow past it (points piled far denser in some
 /// places than the median spacing says) gets no grid.
 const MAX_ENTRIES_PER_POINT: usize = 256;
@@ -208,11 +206,12 @@ impl ClosestGrid {
         let cells: usize = self.dims.iter().product();
         let board = self.chessboard();
         // Exact distances where the band may be (a voxel k voxels off lies ≥ (k − ½) voxels from
-        // every point, so past NEAR_VOXELS it cannot be in the band); beyond, the chessboard bound.
+        // every point, so past `near` it cannot be in the band); beyond, the chessboard bound.
+        let near = (MARGIN_CELLS + 0.5 * 3f64.sqrt() + 0.5).ceil() as u32;
         let d0: Vec<f64> = (0..cells)
             .into_par_iter()
             .map(|v| {
-                if board[v] > NEAR_VOXELS {
+                if board[v] > near {
                     return f64::INFINITY;
                 }
                 tree.query(&self.centre(v))
@@ -226,7 +225,7 @@ impl ClosestGrid {
         let down = |d: f64| ((d * (1.0 - 1e-6) - 1e-6 * self.cell).max(0.0)) as f32;
         self.lower = (0..cells)
             .map(|v| match board[v] {
-                k if k > NEAR_VOXELS => down((f64::from(k) - 1.0) * self.cell),
+                k if k > near => down((f64::from(k) - 1.0) * self.cell),
                 _ => down(d0[v] - half_diag),
             })
             .collect();
