@@ -721,6 +721,31 @@ pub(crate) mod tests {
     }
 
     #[test]
+    fn the_closest_point_grid_gives_the_kd_trees_poses_bit_for_bit() {
+        let mut rng = Rng::new(600);
+        let m = model(&mut rng);
+        let tree_only = ModelIndex {
+            grid: OnceLock::from(None),
+            ..ModelIndex::new(m.points.clone(), m.normals.clone()).unwrap()
+        };
+        for _ in 0..5 {
+            let gt = gt_pose(&mut rng);
+            let mut scene: Vec<_> = scene_of(&mut rng, &gt, 2.0)
+                .into_iter()
+                .map(|p| p + Vector3::new(rng.normal(), rng.normal(), rng.normal()) * 0.1)
+                .collect();
+            for _ in 0..scene.len() / 10 {
+                scene.push(gt.t + Vector3::new(rng.normal(), rng.normal(), rng.normal()) * 40.0);
+            }
+            let init = perturb(&mut rng, &gt, 8.0, 5.0);
+            let a = icp(&m, &scene, &init, &IcpParams::default()).unwrap();
+            let b = icp(&tree_only, &scene, &init, &IcpParams::default()).unwrap();
+            assert_eq!(a, b);
+        }
+        assert!(m.grid.get().is_some_and(|g| g.is_some()));
+    }
+
+    #[test]
     fn bad_inputs_are_errors_not_panics() {
         let mut rng = Rng::new(500);
         let m = model(&mut rng);
