@@ -70,14 +70,25 @@ impl ClosestGrid {
         let tree: ImmutableKdTree<f64, 3> = ImmutableKdTree::new_from_slice(points).ok()?;
         let (lo, hi) = bounds(points);
         let diag = dist(&lo, &hi);
+        if !diag.is_finite() {
+            return None;
+        }
         let mut cell = (CELL_SPACINGS * spacing(&tree, points)).max(1e-9 * (1.0 + diag));
         let pad = |cell: f64| PAD_CELLS * cell;
-        let n: f64 = grid_dims(&lo, &hi, cell, pad(cell))
-            .iter()
-            .map(|&d| d as f64)
-            .product();
-        if n > MAX_CELLS as f64 {
-            cell *= (n / MAX_CELLS as f64).cbrt() * 1.01;
+        let cells = |cell: f64| -> f64 {
+            (0..3)
+                .map(|d| (hi[d] - lo[d]) / cell + 2.0 * PAD_CELLS + 2.0)
+                .product()
+        };
+        if cells(cell) > MAX_CELLS as f64 {
+            cell *= (cells(cell) / MAX_CELLS as f64).cbrt() * 1.01;
+        }
+        // The pad's voxels do not shrink with the scale above.
+        while cells(cell) > MAX_CELLS as f64 {
+            cell *= 1.25;
+        }
+        if !(cell.is_finite() && cell > 0.0) {
+            return None;
         }
         let dims = grid_dims(&lo, &hi, cell, pad(cell));
         let origin = [0, 1, 2].map(|d| lo[d] - pad(cell));
@@ -280,9 +291,9 @@ fn bounds(points: &[[f64; 3]]) -> ([f64; 3], [f64; 3]) {
     (lo, hi)
 }
 
+/// Voxels per axis; the caller has kept their product within MAX_CELLS.
 fn grid_dims(lo: &[f64; 3], hi: &[f64; 3], cell: f64, pad: f64) -> [usize; 3] {
-    // Saturating: a too fine grid is only measured, then coarsened.
-    [0, 1, 2].map(|d| ((hi[d] - lo[d] + 2.0 * pad) / cell).ceil().min(1e6) as usize + 1)
+    [0, 1, 2].map(|d| ((hi[d] - lo[d] + 2.0 * pad) / cell).ceil() as usize + 1)
 }
 
 /// The answer off the band: none if the bound stops short of the lower bound `lb2`.
@@ -373,6 +384,26 @@ mod tests {
         let q = [500.0, -300.0, 2.0];
         assert_eq!(grid.nearest_within(&q, 1e-2), Lookup::Found(None));
         assert_eq!(grid.nearest_within(&q, f64::INFINITY), Lookup::Unknown);
+    }
+
+    #[test]
+    fn a_set_spread_far_wider_than_its_spacing_gets_a_small_grid_or_none() {
+        let mut rng = Rng::new(9);
+        let mut pts: Vec<[f64; 3]> = (0..1000)
+            .map(|_| [0, 1, 2].map(|_| rng.uniform() * 1e-3))
+            .collect();
+        pts.push([1e6, -1e6, 1e6]);
+        pts.push([1e300, 0.0, 0.0]);
+        assert!(ClosestGrid::new(&pts).is_none());
+        pts.pop();
+        let tree = KdTree3::new(&pts);
+        let g = ClosestGrid::new(&pts).unwrap();
+        assert!(g.start.len() <= MAX_CELLS + 1);
+        for q in [[0.0; 3], [5e5, -5e5, 5e5], [1e6, -1e6, 1e6 + 1.0]] {
+            if let Lookup::Found(got) = g.nearest_within(&q, f64::INFINITY) {
+                assert_eq!(got.map(|x| x.1), tree.nearest(&q).map(|x| x.1));
+            }
+        }
     }
 
     #[test]
