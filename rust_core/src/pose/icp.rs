@@ -17,7 +17,7 @@ use nalgebra::{Matrix6, Vector3, Vector6};
 use rayon::prelude::*;
 use std::sync::OnceLock;
 
-/// Model points with unit normals and their kd-tree.
+/// Model points with unit normals, their kd-tree and their closest-point grid.
 pub struct ModelIndex {
     points: Vec<Vector3<f64>>,
     normals: Vec<Vector3<f64>>,
