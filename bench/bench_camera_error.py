@@ -2,10 +2,12 @@
 network on fixed test scenes of its preset, the same scenes and detections at every level.
 
     .venv/bin/python bench/bench_camera_error.py [--run RUN] [--scenes 2] [--seed 2000] [--out out/bench_camera_error]
+                                                 [--levels LEVEL ...] [--set KEY=VALUE ...]
 
 Levels: exact poses; per-view noise 0.5 mm / 0.1°, 1 mm / 0.2° (the issue's goal: <= 2 points lost),
-2 mm / 0.5°; and a fixed hand-eye offset of 1 mm / 0.2° with 0.5 mm / 0.1° noise. Prints the
-correct-detection rate, the mean (mm, deg) of the correct and the points lost against exact poses.
+2 mm / 0.5°; and a fixed hand-eye offset of 1 mm / 0.2° with 0.5 mm / 0.1° noise (`--levels` runs some,
+"exact" first for the points lost; `--set` overrides the config at every level). Prints the
+correct-detection rate, the mean (mm, deg) of the correct and the points lost against the first level.
 RUN defaults to bench/networks/bracket_84, exported into OUT/run.
 """
 
@@ -41,6 +43,9 @@ def main() -> int:
     ap.add_argument("--scenes", type=int, default=2)
     ap.add_argument("--seed", type=int, default=2000)
     ap.add_argument("--out", default="out/bench_camera_error")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="a config override, for every level")
+    ap.add_argument("--levels", nargs="+", choices=list(LEVELS), default=list(LEVELS), help="the levels run")
     args = ap.parse_args()
     out = Path(args.out)
     run = kept_run(args.run, out)
@@ -49,8 +54,9 @@ def main() -> int:
             "validate.report_scenes=0", "validate.write_thresholds=false"]
     generate(load_config(args.config, base), out / "data", "test")
     rows = []
-    for name, sets in LEVELS.items():
-        s = validate(load_config(args.config, [*base, *sets]), out / "data", run, out / "report", split="test",
+    for name in args.levels:
+        cfg = load_config(args.config, [*base, *args.set, *LEVELS[name]])
+        s = validate(cfg, out / "data", run, out / "report", split="test",
                      log=lambda *_: None)
         rows.append((name, s["methods"]["ours"], s["evaluated_objects"]))
     exact = rows[0][1]["correct_detection_rate"]

@@ -38,7 +38,7 @@ class FusionConfig(Section):
     icp_max_points: int = Field(1000, ge=0, description="Cloud points ICP uses at most; 0 = all.")
     icp_max_iterations: int = Field(30, ge=1, le=1000, description="ICP's iterations at most, from each start.")
     icp_hypotheses: int = Field(
-        2, ge=0, le=100, description="ICP from the best this many RANSAC hypotheses (and their twins); 0 = all top_k."
+        0, ge=0, le=100, description="ICP from the best this many RANSAC hypotheses (and their twins); 0 = all top_k."
     )
     icp_coarse_points: int = Field(
         250, ge=0, description="Points ICP iterates on until its correspondence distance settles, then on all; 0 = all."

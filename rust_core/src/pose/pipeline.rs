@@ -58,8 +58,8 @@ impl Default for PipelineParams {
             },
             cloud_keep_fraction: 0.7,
             cloud_max_uncertainty: f64::INFINITY,
-            // the best two of top_k: as many parts found on the tuning sets at a third less ICP (docs/method.md 7.5)
-            icp_hypotheses: 2,
+            // all of top_k: the best two alone lost 6 of the nozzle's 160 parts (docs/method.md 7.5)
+            icp_hypotheses: 0,
             max_uncertainty_views: 8,
             weights: ScoreWeights::default(),
             twins: Vec::new(),
