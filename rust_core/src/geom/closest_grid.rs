@@ -22,6 +22,9 @@ use std::num::NonZero;
 
 /// Most voxels of a grid; a larger point set gets coarser voxels.
 const MAX_CELLS: usize = 1 << 21;
+/// ... and at most this many per point (but 4096), so a small set's grid is quick to build (the
+/// seven parts' 20,000-point models stay far below either cap).
+const CELLS_PER_POINT: usize = 64;
 /// The grid reaches this many voxels beyond the points' bounding box (the band and some more, for
 /// the lower bounds).
 const PAD_CELLS: f64 = 6.0;
@@ -73,6 +76,7 @@ impl ClosestGrid {
         if !diag.is_finite() {
             return None;
         }
+        let max_cells = (CELLS_PER_POINT * points.len()).clamp(4096, MAX_CELLS) as f64;
         let mut cell = (CELL_SPACINGS * spacing(&tree, points)).max(1e-9 * (1.0 + diag));
         let pad = |cell: f64| PAD_CELLS * cell;
         let cells = |cell: f64| -> f64 {
@@ -80,11 +84,11 @@ impl ClosestGrid {
                 .map(|d| (hi[d] - lo[d]) / cell + 2.0 * PAD_CELLS + 2.0)
                 .product()
         };
-        if cells(cell) > MAX_CELLS as f64 {
-            cell *= (cells(cell) / MAX_CELLS as f64).cbrt() * 1.01;
+        if cells(cell) > max_cells {
+            cell *= (cells(cell) / max_cells).cbrt() * 1.01;
         }
         // The pad's voxels do not shrink with the scale above.
-        while cells(cell) > MAX_CELLS as f64 {
+        while cells(cell) > max_cells {
             cell *= 1.25;
         }
         if !(cell.is_finite() && cell > 0.0) {
@@ -384,6 +388,27 @@ mod tests {
         let q = [500.0, -300.0, 2.0];
         assert_eq!(grid.nearest_within(&q, 1e-2), Lookup::Found(None));
         assert_eq!(grid.nearest_within(&q, f64::INFINITY), Lookup::Unknown);
+    }
+
+    #[test]
+    fn a_small_set_gets_a_grid_of_few_voxels_that_answers_as_the_tree_does() {
+        let mut rng = Rng::new(4);
+        let pts: Vec<[f64; 3]> = (0..40)
+            .map(|_| [0, 1, 2].map(|_| rng.uniform() * 100.0))
+            .collect();
+        let (tree, g) = (KdTree3::new(&pts), ClosestGrid::new(&pts).unwrap());
+        assert!(g.start.len() <= 4097, "{} voxels", g.start.len() - 1);
+        let mut answered = 0;
+        for _ in 0..2000 {
+            let q = [0, 1, 2].map(|_| rng.uniform() * 140.0 - 20.0);
+            for bound2 in [1.0, 100.0, f64::INFINITY] {
+                if let Lookup::Found(got) = g.nearest_within(&q, bound2) {
+                    assert_eq!(got, tree.nearest_within(&q, bound2));
+                    answered += 1;
+                }
+            }
+        }
+        assert!(answered > 1000, "{answered} of 6000 answered by the grid");
     }
 
     #[test]
