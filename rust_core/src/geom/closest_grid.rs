@@ -295,7 +295,7 @@ fn bounds(points: &[[f64; 3]]) -> ([f64; 3], [f64; 3]) {
     (lo, hi)
 }
 
-/// Voxels per axis; the caller has kept their product within MAX_CELLS.
+/// Voxels per axis; the caller has kept their product within its cap (MAX_CELLS, CELLS_PER_POINT).
 fn grid_dims(lo: &[f64; 3], hi: &[f64; 3], cell: f64, pad: f64) -> [usize; 3] {
     [0, 1, 2].map(|d| ((hi[d] - lo[d] + 2.0 * pad) / cell).ceil() as usize + 1)
 }
