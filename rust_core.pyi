@@ -72,6 +72,8 @@ class PoseParams:
     cloud_keep_fraction: float
     cloud_max_uncertainty: float
     icp_hypotheses: int
+    icp_first_iterations: int
+    icp_finalists: int
     max_uncertainty_views: int
     w_kp: float
     w_rmse: float

@@ -40,6 +40,11 @@ class FusionConfig(Section):
     icp_hypotheses: int = Field(
         0, ge=0, le=100, description="ICP from the best this many RANSAC hypotheses (and their twins); 0 = all top_k."
     )
+    icp_first_iterations: int = Field(
+        15, ge=0, le=1000,
+        description="ICP iterations from every start before only the icp_finalists most confident go on; 0 = off.",
+    )
+    icp_finalists: int = Field(4, ge=1, le=100, description="ICP starts that go on after icp_first_iterations.")
     icp_coarse_points: int = Field(
         250, ge=0, description="Points ICP iterates on until its correspondence distance settles, then on all; 0 = all."
     )

@@ -45,6 +45,8 @@ POSE_PARAMS = {
     "icp_max_points": "max_points",
     "icp_max_iterations": "max_iterations",
     "icp_hypotheses": "icp_hypotheses",
+    "icp_first_iterations": "icp_first_iterations",
+    "icp_finalists": "icp_finalists",
     "icp_coarse_points": "coarse_points",
     "w_kp": "w_kp",
     "w_rmse": "w_rmse",

@@ -216,6 +216,9 @@ fn pipeline_params(s: &mut Src) -> PipelineParams {
     p.ransac.top_k = s.count(3);
     p.ransac.inlier_radius = s.num();
     p.icp.max_iterations = s.count(6);
+    // Read last, so that the corpus's earlier inputs keep their meaning.
+    p.icp_first_iterations = s.count(4);
+    p.icp_finalists = s.count(2);
     p
 }
 

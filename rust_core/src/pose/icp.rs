@@ -7,7 +7,7 @@
 //! settles, and stays exact either way. Scene points are moved into the model frame each
 //! iteration, so neither structure ever changes. A Tukey biweight on the point-to-plane residual
 //! and a correspondence distance that shrinks as the alignment improves make the estimate robust
-//! to residual outliers.
+//! to residual outliers. An [`IcpRun`] can stop and go on, so that many starts can be tried briefly.
 
 use crate::error::{CoreError, Result};
 use crate::geom::closest_grid::{ClosestGrid, Lookup};
@@ -362,60 +362,112 @@ pub fn icp(
     init: &Pose,
     p: &IcpParams,
 ) -> Result<IcpResult> {
-    check_icp_inputs(scene, init, p)?;
-    let pts = subsample(scene, p.max_points);
-    let coarse = if p.coarse_points > 0 && p.coarse_points < pts.len() {
-        subsample(&pts, p.coarse_points)
-    } else {
-        Vec::new()
-    };
-    // a: world → model; updated on the left: a ← δ ∘ a.
-    let mut a = init.inverse();
-    let mut dmax = p.max_corr_dist;
-    let mut converged = false;
-    let mut iterations = 0;
-    let mut prev = vec![u32::MAX; pts.len()];
-    let mut prev_coarse = vec![u32::MAX; coarse.len()];
-    // Coarse until the correspondence distance settles (never, without a subsample).
-    let mut fine = coarse.is_empty();
-    while iterations < p.max_iterations {
-        iterations += 1;
-        let (set, last) = if fine {
-            (&pts, &mut prev)
+    let mut run = IcpRun::new(model, scene, init, p)?;
+    run.run_to(p.max_iterations);
+    Ok(run.result())
+}
+
+/// An ICP alignment that can stop after some iterations and go on later exactly as if it had not
+/// stopped (so that many starts can be tried briefly and the promising ones finished).
+pub struct IcpRun<'a> {
+    model: &'a ModelIndex,
+    p: &'a IcpParams,
+    pts: Vec<Vector3<f64>>,
+    coarse: Vec<Vector3<f64>>,
+    /// World → model; updated on the left: a ← δ ∘ a.
+    a: Pose,
+    dmax: f64,
+    prev: Vec<u32>,
+    prev_coarse: Vec<u32>,
+    /// Coarse until the correspondence distance settles (never, without a subsample).
+    fine: bool,
+    iterations: usize,
+    converged: bool,
+    /// The last step failed (too few matches or a failed solve): no more iterations.
+    stuck: bool,
+}
+
+impl<'a> IcpRun<'a> {
+    pub fn new(
+        model: &'a ModelIndex,
+        scene: &[Vector3<f64>],
+        init: &Pose,
+        p: &'a IcpParams,
+    ) -> Result<Self> {
+        check_icp_inputs(scene, init, p)?;
+        let pts = subsample(scene, p.max_points);
+        let coarse = if p.coarse_points > 0 && p.coarse_points < pts.len() {
+            subsample(&pts, p.coarse_points)
         } else {
-            (&coarse, &mut prev_coarse)
+            Vec::new()
         };
-        let acc = accumulate(model, set, last, &a, dmax, p);
-        let Some((w, v)) = gauss_newton_step(&acc) else {
-            break;
-        };
-        let delta = Pose::new(exp_so3(&w), v);
-        a = delta.compose(&a);
-        let next = next_corr_dist(dmax, &acc, p);
-        let settled = next >= dmax * 0.999;
-        dmax = next;
-        if !fine {
-            fine = settled;
-            continue;
-        }
-        if settled && w.norm() < p.eps_rotation && v.norm() < p.eps_translation {
-            converged = true;
-            break;
+        Ok(IcpRun {
+            model,
+            p,
+            prev: vec![u32::MAX; pts.len()],
+            prev_coarse: vec![u32::MAX; coarse.len()],
+            fine: coarse.is_empty(),
+            pts,
+            coarse,
+            a: init.inverse(),
+            dmax: p.max_corr_dist,
+            iterations: 0,
+            converged: false,
+            stuck: false,
+        })
+    }
+
+    /// Converged, stuck, or at the parameters' iteration limit.
+    pub fn done(&self) -> bool {
+        self.converged || self.stuck || self.iterations >= self.p.max_iterations
+    }
+
+    /// Iterates until done or `max_iterations` iterations in all.
+    pub fn run_to(&mut self, max_iterations: usize) {
+        let (model, p) = (self.model, self.p);
+        while !self.done() && self.iterations < max_iterations {
+            self.iterations += 1;
+            let (set, last) = if self.fine {
+                (&self.pts, &mut self.prev)
+            } else {
+                (&self.coarse, &mut self.prev_coarse)
+            };
+            let acc = accumulate(model, set, last, &self.a, self.dmax, p);
+            let Some((w, v)) = gauss_newton_step(&acc) else {
+                self.stuck = true;
+                return;
+            };
+            self.a = Pose::new(exp_so3(&w), v).compose(&self.a);
+            let next = next_corr_dist(self.dmax, &acc, p);
+            let settled = next >= self.dmax * 0.999;
+            self.dmax = next;
+            if !self.fine {
+                self.fine = settled;
+                continue;
+            }
+            if settled && w.norm() < p.eps_rotation && v.norm() < p.eps_translation {
+                self.converged = true;
+            }
         }
     }
-    // Final statistics at the fixed inlier distance, so that a wrong basin cannot hide behind a
-    // correspondence distance that stayed large.
-    let pose = a.inverse();
-    let (rmse, inlier_fraction) = stats_world_to_model(model, &pts, &a, p.inlier_dist);
-    let success = converged && inlier_fraction >= p.min_inlier_fraction && pose.is_finite();
-    Ok(IcpResult {
-        pose,
-        rmse,
-        inlier_fraction,
-        iterations,
-        converged,
-        success,
-    })
+
+    /// The pose so far with its statistics at the fixed inlier distance, so that a wrong basin
+    /// cannot hide behind a correspondence distance that stayed large.
+    pub fn result(&self) -> IcpResult {
+        let pose = self.a.inverse();
+        let (rmse, inlier_fraction) =
+            stats_world_to_model(self.model, &self.pts, &self.a, self.p.inlier_dist);
+        let success =
+            self.converged && inlier_fraction >= self.p.min_inlier_fraction && pose.is_finite();
+        IcpResult {
+            pose,
+            rmse,
+            inlier_fraction,
+            iterations: self.iterations,
+            converged: self.converged,
+            success,
+        }
+    }
 }
 
 fn check_icp_inputs(scene: &[Vector3<f64>], init: &Pose, p: &IcpParams) -> Result<()> {
@@ -706,6 +758,26 @@ pub(crate) mod tests {
         let err = add(&res.pose, &gt, m.points()).unwrap();
         assert!(res.success, "{res:?}");
         assert!(err < 0.2, "ADD {err}");
+    }
+
+    #[test]
+    fn a_run_stopped_and_resumed_ends_exactly_where_one_uninterrupted_run_ends() {
+        let mut rng = Rng::new(401);
+        let m = model(&mut rng);
+        let gt = gt_pose(&mut rng);
+        let scene = scene_of(&mut rng, &gt, 2.0);
+        let init = perturb(&mut rng, &gt, 8.0, 5.0);
+        let p = IcpParams {
+            coarse_points: 100,
+            ..IcpParams::default()
+        };
+        let whole = icp(&m, &scene, &init, &p).unwrap();
+        let mut run = IcpRun::new(&m, &scene, &init, &p).unwrap();
+        run.run_to(3);
+        assert_eq!(run.result().iterations, 3);
+        assert!(!run.done());
+        run.run_to(p.max_iterations);
+        assert_eq!(run.result(), whole);
     }
 
     #[test]

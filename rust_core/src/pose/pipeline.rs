@@ -7,7 +7,7 @@ use crate::pose::associate::{associate_centres, detection_centres, Group};
 use crate::pose::fusion::{
     check_detections, Candidate, Detection, Field, ViewMode, VoteAcc, WorldCandidate,
 };
-use crate::pose::icp::{icp, icp_stats, IcpParams, IcpResult, ModelIndex};
+use crate::pose::icp::{icp_stats, IcpParams, IcpResult, IcpRun, ModelIndex};
 use crate::pose::labels::{align, keypoint_permutations, relabel};
 use crate::pose::ransac::{ransac_buckets, Hypothesis, RansacParams};
 use crate::pose::score::{confidence, ScoreWeights};
@@ -29,6 +29,10 @@ pub struct PipelineParams {
     pub cloud_max_uncertainty: f64,
     /// Refine only the best this many RANSAC hypotheses with ICP (0 = all `top_k`).
     pub icp_hypotheses: usize,
+    /// Every ICP start first runs this many iterations; only the `icp_finalists` most confident
+    /// then go on to ICP's limit (0 = every start runs to the limit).
+    pub icp_first_iterations: usize,
+    pub icp_finalists: usize,
     /// Score each vote on at most this many views (0 = all), see [`Field::eval_sampled`].
     /// Hypotheses are always scored on all views.
     pub max_uncertainty_views: usize,
@@ -60,6 +64,9 @@ impl Default for PipelineParams {
             cloud_max_uncertainty: f64::INFINITY,
             // all of top_k: the best two alone lost 6 of the nozzle's 160 parts (docs/method.md 7.5)
             icp_hypotheses: 0,
+            // 15 for every start, then the 4 most confident to the end (docs/method.md 7.5)
+            icp_first_iterations: 15,
+            icp_finalists: 4,
             max_uncertainty_views: 8,
             weights: ScoreWeights::default(),
             twins: Vec::new(),
@@ -627,9 +634,8 @@ impl Scene<'_> {
         } else {
             p.icp_hypotheses.min(hyps.len())
         };
-        let mut best: Option<ObjectEstimate> = None;
         let given = given_start.map(|s| (hyps.len(), s));
-        let starts = hyps
+        let starts: Vec<(usize, Pose)> = hyps
             .iter()
             .take(n_icp)
             .map(|h| h.pose)
@@ -638,13 +644,11 @@ impl Scene<'_> {
             .flat_map(|(hi, pose)| {
                 std::iter::once((hi, pose))
                     .chain(p.twins.iter().map(move |tw| (hi, pose.compose(tw))))
-            });
-        for (hi, start) in starts {
-            let (options, icp_res) = self.start_options(filtered, start)?;
-            for (pose, rmse, frac) in options {
-                let kw: Vec<Vector3<f64>> = self.model_kps.iter().map(|o| pose.apply(o)).collect();
-                let (_, un) = field.pose_uncertainty(&kw);
-                let conf = confidence(un, rmse, frac, &p.weights);
+            })
+            .collect();
+        let mut best: Option<ObjectEstimate> = None;
+        for t in self.try_starts(field, filtered, &starts)? {
+            for &(pose, rmse, frac, conf, un) in &t.options {
                 if best.as_ref().is_none_or(|b| conf > b.confidence) {
                     best = Some(ObjectEstimate {
                         detections: g.detections.clone(),
@@ -654,8 +658,8 @@ impl Scene<'_> {
                         uncertainty: un,
                         rmse,
                         inlier_fraction: frac,
-                        icp: icp_res.clone(),
-                        chosen: hi,
+                        icp: t.icp.clone(),
+                        chosen: t.hypothesis,
                         hypotheses: Vec::new(),
                         cloud_points: cloud.points.len(),
                         cloud_filtered: filtered.len(),
@@ -666,30 +670,104 @@ impl Scene<'_> {
         Ok(best)
     }
 
-    /// The options (pose, rmse, inlier fraction) one start gives, with its ICP result: the ICP
-    /// pose, and the start itself when ICP did not succeed (a failed ICP may have wandered off a
-    /// good start).
-    fn start_options(&self, filtered: &[Vector3<f64>], start: Pose) -> Result<StartOptions> {
+    /// ICP from every start for `icp_first_iterations`, then the `icp_finalists` most confident
+    /// of those not yet done on to ICP's limit (wrong starts rarely overtake after a few
+    /// iterations, docs/method.md 7.5); each start with its scored options, in order.
+    fn try_starts<'m>(
+        &'m self,
+        field: &Field<'_>,
+        filtered: &[Vector3<f64>],
+        starts: &[(usize, Pose)],
+    ) -> Result<Vec<Tried<'m>>> {
+        let p = self.p;
+        let first = match p.icp_first_iterations {
+            0 => p.icp.max_iterations,
+            n => n.min(p.icp.max_iterations),
+        };
+        let mut tried = Vec::with_capacity(starts.len());
+        for &(hypothesis, start) in starts {
+            let mut run = match filtered.is_empty() {
+                true => None,
+                false => Some(IcpRun::new(self.model, filtered, &start, &p.icp)?),
+            };
+            if let Some(r) = run.as_mut() {
+                r.run_to(first);
+            }
+            let (options, icp) = self.start_options(field, filtered, start, run.as_ref());
+            tried.push(Tried {
+                hypothesis,
+                start,
+                run,
+                options,
+                icp,
+            });
+        }
+        let top = |t: &Tried<'_>| {
+            t.options
+                .iter()
+                .map(|x| x.3)
+                .fold(f64::NEG_INFINITY, f64::max)
+        };
+        let mut open: Vec<usize> = (0..tried.len())
+            .filter(|&i| tried[i].run.as_ref().is_some_and(|r| !r.done()))
+            .collect();
+        open.sort_by(|&a, &b| top(&tried[b]).total_cmp(&top(&tried[a])).then(a.cmp(&b)));
+        for &i in open.iter().take(p.icp_finalists) {
+            let t = &mut tried[i];
+            if let Some(r) = t.run.as_mut() {
+                r.run_to(p.icp.max_iterations);
+            }
+            (t.options, t.icp) = self.start_options(field, filtered, t.start, t.run.as_ref());
+        }
+        Ok(tried)
+    }
+
+    /// The options (pose, rmse, inlier fraction, confidence, keypoint uncertainty) one start gives
+    /// with its ICP so far, and that ICP's result: the ICP pose, and the start itself when ICP has not succeeded (a failed
+    /// ICP may have wandered off a good start).
+    fn start_options(
+        &self,
+        field: &Field<'_>,
+        filtered: &[Vector3<f64>],
+        start: Pose,
+        run: Option<&IcpRun<'_>>,
+    ) -> (Vec<ScoredOption>, Option<IcpResult>) {
         let (model, p) = (self.model, self.p);
         let mut options: Vec<(Pose, f64, f64)> = Vec::new();
-        let mut icp_res = None;
-        if filtered.is_empty() {
-            options.push((start, f64::INFINITY, 0.0));
-        } else {
-            let r = icp(model, filtered, &start, &p.icp)?;
-            options.push((r.pose, r.rmse, r.inlier_fraction));
-            if !r.success {
-                let (rmse, frac) = icp_stats(model, filtered, &start, &p.icp);
-                options.push((start, rmse, frac));
+        let res = run.map(IcpRun::result);
+        match &res {
+            None => options.push((start, f64::INFINITY, 0.0)),
+            Some(r) => {
+                options.push((r.pose, r.rmse, r.inlier_fraction));
+                if !r.success {
+                    let (rmse, frac) = icp_stats(model, filtered, &start, &p.icp);
+                    options.push((start, rmse, frac));
+                }
             }
-            icp_res = Some(r);
         }
-        Ok((options, icp_res))
+        let scored = options
+            .into_iter()
+            .map(|(pose, rmse, frac)| {
+                let kw: Vec<Vector3<f64>> = self.model_kps.iter().map(|o| pose.apply(o)).collect();
+                let (_, un) = field.pose_uncertainty(&kw);
+                (pose, rmse, frac, confidence(un, rmse, frac, &p.weights), un)
+            })
+            .collect();
+        (scored, res)
     }
 }
 
-/// A start's options (pose, rmse, inlier fraction) and its ICP result (None without a cloud).
-type StartOptions = (Vec<(Pose, f64, f64)>, Option<IcpResult>);
+/// One option of a start: pose, rmse, inlier fraction, confidence, keypoint uncertainty.
+type ScoredOption = (Pose, f64, f64, f64, f64);
+
+/// One ICP start: the hypothesis it came from, its pose, its ICP so far, its scored options.
+struct Tried<'m> {
+    hypothesis: usize,
+    start: Pose,
+    run: Option<IcpRun<'m>>,
+    options: Vec<ScoredOption>,
+    icp: Option<IcpResult>,
+}
 
 #[cfg(test)]
 mod tests {
@@ -835,6 +913,43 @@ mod tests {
             );
             assert!(o.cloud_filtered < o.cloud_points);
         }
+    }
+
+    #[test]
+    fn brief_icp_from_every_start_then_the_finalists_to_the_end_finds_the_same_objects() {
+        let mut rng = Rng::new(4);
+        let m = synth::model(&mut rng);
+        let gts = [
+            synth::pose(0.3, Vector3::new(-60.0, 0.0, 20.0)),
+            synth::pose(2.0, Vector3::new(70.0, 10.0, 20.0)),
+        ];
+        let cams = synth::cameras(8, Vector3::new(0.0, 0.0, 20.0));
+        let dets = synth::detections(&mut rng, &cams, &m, &gts, &synth::SceneSpec::default());
+        let model = ModelIndex::new(m.points.clone(), m.normals.clone()).unwrap();
+        let run = |first: usize, finalists: usize| {
+            let p = PipelineParams {
+                icp_first_iterations: first,
+                icp_finalists: finalists,
+                ..PipelineParams::default()
+            };
+            estimate_poses(&cams, &dets, &m.keypoints, &model, &[], &p).unwrap()
+        };
+        let all = run(0, 2);
+        // Stopping at the limit itself is no stop.
+        assert_eq!(run(30, 1), all);
+        let brief = run(4, 1);
+        assert_eq!(brief.len(), 2);
+        for (a, b) in all.iter().zip(&brief) {
+            assert!(add(&a.pose, &b.pose, &m.points).unwrap() < 0.01);
+        }
+        // The finalist runs on past the first iterations; with none, no start does.
+        assert!(brief
+            .iter()
+            .all(|o| o.icp.as_ref().is_some_and(|r| r.iterations > 4)));
+        let none = run(4, 0);
+        assert!(none
+            .iter()
+            .all(|o| o.icp.as_ref().is_some_and(|r| r.iterations <= 4)));
     }
 
     #[test]

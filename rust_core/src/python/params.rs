@@ -59,6 +59,10 @@ pub(super) struct PyPoseParams {
     cloud_keep_fraction: f64,
     cloud_max_uncertainty: f64,
     icp_hypotheses: usize,
+    /// Iterations every ICP start runs before only the most confident go on (0 = all to the end).
+    icp_first_iterations: usize,
+    /// Starts that go on to ICP's limit after `icp_first_iterations`.
+    icp_finalists: usize,
     max_uncertainty_views: usize,
     w_kp: f64,
     w_rmse: f64,
@@ -114,6 +118,8 @@ impl PyPoseParams {
             cloud_keep_fraction: p.cloud_keep_fraction,
             cloud_max_uncertainty: p.cloud_max_uncertainty,
             icp_hypotheses: p.icp_hypotheses,
+            icp_first_iterations: p.icp_first_iterations,
+            icp_finalists: p.icp_finalists,
             max_uncertainty_views: p.max_uncertainty_views,
             w_kp: w.w_kp,
             w_rmse: w.w_rmse,
@@ -180,6 +186,8 @@ impl PyPoseParams {
             cloud_keep_fraction: self.cloud_keep_fraction,
             cloud_max_uncertainty: self.cloud_max_uncertainty,
             icp_hypotheses: self.icp_hypotheses,
+            icp_first_iterations: self.icp_first_iterations,
+            icp_finalists: self.icp_finalists,
             max_uncertainty_views: self.max_uncertainty_views,
             weights: ScoreWeights {
                 w_kp: self.w_kp,
@@ -215,6 +223,8 @@ impl PyPoseParams {
             cloud_keep_fraction: kw.f64("cloud_keep_fraction", b.cloud_keep_fraction)?,
             cloud_max_uncertainty: kw.f64("cloud_max_uncertainty", b.cloud_max_uncertainty)?,
             icp_hypotheses: kw.usize("icp_hypotheses", b.icp_hypotheses)?,
+            icp_first_iterations: kw.usize("icp_first_iterations", b.icp_first_iterations)?,
+            icp_finalists: kw.usize("icp_finalists", b.icp_finalists)?,
             max_uncertainty_views: kw.usize("max_uncertainty_views", b.max_uncertainty_views)?,
             weights: weights(&mut kw, b.weights)?,
             twins: Vec::new(),
