@@ -874,8 +874,14 @@ mod tests {
         assert_eq!(a, c);
     }
 
-    #[test]
-    fn full_pipeline_finds_two_objects_with_high_confidence() {
+    /// Two parts apart, seen by 8 cameras: the model, the true poses, cameras, detections, index.
+    fn two_parts_in_8_views() -> (
+        synth::Model,
+        [Pose; 2],
+        Vec<Camera>,
+        Vec<Detection<'static>>,
+        ModelIndex,
+    ) {
         let mut rng = Rng::new(4);
         let m = synth::model(&mut rng);
         let gts = [
@@ -885,6 +891,12 @@ mod tests {
         let cams = synth::cameras(8, Vector3::new(0.0, 0.0, 20.0));
         let dets = synth::detections(&mut rng, &cams, &m, &gts, &synth::SceneSpec::default());
         let model = ModelIndex::new(m.points.clone(), m.normals.clone()).unwrap();
+        (m, gts, cams, dets, model)
+    }
+
+    #[test]
+    fn full_pipeline_finds_two_objects_with_high_confidence() {
+        let (m, gts, cams, dets, model) = two_parts_in_8_views();
         let est = estimate_poses(
             &cams,
             &dets,
@@ -917,15 +929,7 @@ mod tests {
 
     #[test]
     fn brief_icp_from_every_start_then_the_finalists_to_the_end_finds_the_same_objects() {
-        let mut rng = Rng::new(4);
-        let m = synth::model(&mut rng);
-        let gts = [
-            synth::pose(0.3, Vector3::new(-60.0, 0.0, 20.0)),
-            synth::pose(2.0, Vector3::new(70.0, 10.0, 20.0)),
-        ];
-        let cams = synth::cameras(8, Vector3::new(0.0, 0.0, 20.0));
-        let dets = synth::detections(&mut rng, &cams, &m, &gts, &synth::SceneSpec::default());
-        let model = ModelIndex::new(m.points.clone(), m.normals.clone()).unwrap();
+        let (m, gts, cams, dets, model) = two_parts_in_8_views();
         let run = |first: usize, finalists: usize| {
             let p = PipelineParams {
                 icp_first_iterations: first,
