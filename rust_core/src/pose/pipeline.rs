@@ -929,7 +929,7 @@ mod tests {
 
     #[test]
     fn brief_icp_from_every_start_then_the_finalists_to_the_end_finds_the_same_objects() {
-        let (m, gts, cams, dets, model) = two_parts_in_8_views();
+        let (m, _, cams, dets, model) = two_parts_in_8_views();
         let run = |first: usize, finalists: usize| {
             let p = PipelineParams {
                 icp_first_iterations: first,
