@@ -41,7 +41,7 @@ class FusionConfig(Section):
         0, ge=0, le=100, description="ICP from the best this many RANSAC hypotheses (and their twins); 0 = all top_k."
     )
     icp_first_iterations: int = Field(
-        15, ge=0, le=1000,
+        0, ge=0, le=1000,
         description="ICP iterations from every start before only the icp_finalists most confident go on; 0 = off.",
     )
     icp_finalists: int = Field(4, ge=1, le=100, description="ICP starts that go on after icp_first_iterations.")

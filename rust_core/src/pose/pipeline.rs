@@ -64,8 +64,8 @@ impl Default for PipelineParams {
             cloud_max_uncertainty: f64::INFINITY,
             // all of top_k: the best two alone lost 6 of the nozzle's 160 parts (docs/method.md 7.5)
             icp_hypotheses: 0,
-            // 15 for every start, then the 4 most confident to the end (docs/method.md 7.5)
-            icp_first_iterations: 15,
+            // off: 15 then the best 4 saved 5% of a scene but lost nozzle parts (docs/method.md 7.5)
+            icp_first_iterations: 0,
             icp_finalists: 4,
             max_uncertainty_views: 8,
             weights: ScoreWeights::default(),
