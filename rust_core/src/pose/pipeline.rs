@@ -722,9 +722,9 @@ impl Scene<'_> {
         Ok(tried)
     }
 
-    /// The options (pose, rmse, inlier fraction, confidence, keypoint uncertainty) one start gives
-    /// with its ICP so far, and that ICP's result: the ICP pose, and the start itself when ICP has not succeeded (a failed
-    /// ICP may have wandered off a good start).
+    /// The scored options one start gives with its ICP so far, and that ICP's result: the ICP
+    /// pose, and the start itself when ICP has not succeeded (a failed ICP may have wandered off a
+    /// good start).
     fn start_options(
         &self,
         field: &Field<'_>,
