@@ -114,3 +114,23 @@ def test_the_estimator_refines_a_part_nearly_of_revolution_from_turns_about_its_
     assert Estimator(None, part(block, c4), vc, log=lambda *_: None).turns is None
     off = vc.model_copy(update={"depth_refine": vc.depth_refine.model_copy(update={"axis_turns": 0})})
     assert Estimator(None, part(nozzle, c4), off, log=lambda *_: None).turns is None
+
+
+def test_the_estimator_refines_a_part_with_continuous_symmetry_also_from_moves_along_its_axis():
+    import trimesh
+
+    import rust_core
+    from binsight.estimate.estimator import Estimator
+    from binsight.estimate.part import ObjectModel
+
+    pipe = trimesh.creation.annulus(r_min=15.0, r_max=21.0, height=300.0)
+    pts, fi = trimesh.sample.sample_surface_even(pipe, 2000, seed=0)
+    axis = {"symmetries_discrete": [], "symmetries_continuous": [{"axis": [0.0, 0.0, 1.0], "offset": [0.0, 0.0, 0.0]}]}
+    obj = ObjectModel(1, 303.0, pts[:8], pts, rust_core.ModelIndex(pts, pipe.face_normals[fi]), axis, "add_sym", pipe)
+    vc = ValidateConfig()
+    turns = Estimator(None, obj, vc, log=lambda *_: None).turns
+    assert turns.shape == (2 * len(vc.depth_refine.axis_shift_fractions), 4, 4)
+    np.testing.assert_allclose(np.abs(turns[:, 2, 3]),
+                               np.repeat(vc.depth_refine.axis_shift_fractions, 2) * 303.0)
+    off = vc.model_copy(update={"depth_refine": vc.depth_refine.model_copy(update={"axis_shift_fractions": []})})
+    assert Estimator(None, obj, off, log=lambda *_: None).turns is None

@@ -603,8 +603,8 @@ def test_every_depth_refine_setting_of_the_config_reaches_refine_depth():
                             crease_clear_px=2.0)
     params = depth_refine_params(cfg)
     # all but what depth_refined and the Estimator read: enabled, merge radius, band diameter, the axis turns'
-    # two, the search's confidence ratio
-    assert len(DEPTH_REFINE_PARAMS) == len(DepthRefineConfig.model_fields) - 6
+    # two and moves, the search's confidence ratio
+    assert len(DEPTH_REFINE_PARAMS) == len(DepthRefineConfig.model_fields) - 7
     assert params.keep_last_supported is True
     assert (params.search_steps, params.search_step_deg) == (2, 10.0)
     assert params.search_refine_each is False
@@ -761,3 +761,29 @@ def test_a_large_parts_edge_search_widens_with_it_and_pulls_a_pipe_back_along_it
             assert r["success"]
             slide[name].append(abs(float(np.asarray(r["t"])[0])))
     assert max(slide["scaled"]) < 1.0 < min(slide["fixed"])
+
+
+def test_a_pipe_started_far_along_its_axis_comes_home_from_the_move_along_it_that_undoes_it():
+    # 30 mm (about 30 px) off along its axis the pipe's ends lie beyond even the widened edge search;
+    # refined also from moves along its continuous axis (axis_shifts), the one near -30 mm wins.
+    import trimesh
+
+    from binsight.cad.twins import axis_shifts
+    from binsight.config.validate import DepthRefineConfig
+    from binsight.pose.fusion import Estimate, depth_refined
+
+    pipe = trimesh.creation.cylinder(radius=21.0, height=300.0, sections=48)
+    pipe.apply_transform(trimesh.transformations.rotation_matrix(math.pi / 2, [0, 1, 0]))
+    V, F = np.asarray(pipe.vertices), np.asarray(pipe.faces)
+    d = float(np.linalg.norm(V.max(0) - V.min(0)))
+    cfg = DepthRefineConfig(duplicate_radius_fraction=0.0)
+    shifts = axis_shifts({"symmetries_continuous": [{"axis": [1.0, 0.0, 0.0], "offset": [0.0, 0.0, 0.0]}]}, d,
+                         cfg.axis_shift_fractions)
+    start = [Estimate(np.eye(3), np.array([30.0, 0.0, 0.0]), 1.0, 0.0, 0.0, 1.0, [0])]
+    for seed in range(1, 3):
+        views = pipe_views(V, F, seed)
+        cams = [{k: v[k] for k in ("cam_K", "cam_R_w2c", "cam_t_w2c")} for v in views]
+        args = (cams, [v["depth"] for v in views], [v["gray"] for v in views], V, F, cfg, d)
+        (plain,) = depth_refined(start, *args)
+        (moved,) = depth_refined(start, *args, shifts)
+        assert abs(plain.t[0]) > 10.0 and abs(moved.t[0]) < 1.0 and moved.support > plain.support

@@ -1,11 +1,11 @@
-"""Near-symmetries (binsight/cad/twins.py): which 180-degree turns look like the part, and the turns about
-the axis of a part nearly of revolution."""
+"""Near-symmetries (binsight/cad/twins.py): which 180-degree turns look like the part, the turns about
+the axis of a part nearly of revolution, and the moves along a continuous symmetry's axis."""
 
 import numpy as np
 import trimesh
 
 from binsight.cad.symmetry import about_point, rotation
-from binsight.cad.twins import axis_turns, half_turn, near_symmetry_twins, rotation_axis
+from binsight.cad.twins import axis_shifts, axis_turns, half_turn, near_symmetry_twins, rotation_axis
 
 
 def test_half_turn_is_a_rotation_of_order_two():
@@ -57,3 +57,14 @@ def test_the_rotation_axis_is_the_smallest_turns():
     np.testing.assert_allclose(point[:2], [1.0, 2.0], atol=1e-9)
     assert abs(angle - np.pi / 2) < 1e-9
     assert rotation_axis({"symmetries_discrete": []}) is None
+
+
+def test_a_pipe_gets_moves_along_its_axis_both_ways_and_a_c4_part_none():
+    pipe = {"symmetries_continuous": [{"axis": [0.0, 2.0, 0.0], "offset": [1.0, 0.0, 0.0]}]}
+    T = axis_shifts(pipe, 300.0, [0.03, 0.1])
+    assert T.shape == (4, 4, 4)
+    np.testing.assert_allclose(T[:, :3, :3], np.broadcast_to(np.eye(3), (4, 3, 3)))
+    np.testing.assert_allclose(T[:, :3, 3], [[0, -9, 0], [0, 9, 0], [0, -30, 0], [0, 30, 0]], atol=1e-12)
+    assert len(axis_shifts(c4_about(np.zeros(3)), 300.0, [0.03])) == 0
+    assert len(axis_shifts(pipe, 300.0, [])) == 0
+    assert len(axis_shifts(None, 300.0, [0.03])) == 0

@@ -55,6 +55,22 @@ def axis_turns(mesh: trimesh.Trimesh, symmetries: dict | None, diameter: float, 
     return np.array([about_point(rotation(direction, k * step / steps), point) for k in range(1, steps)])
 
 
+def axis_shifts(symmetries: dict | None, diameter: float, fractions: list[float]) -> np.ndarray:
+    """(S, 4, 4) model-frame moves along a continuous symmetry's axis by ± each of `fractions` x
+    diameter (a pipe's keypoints place it across its axis, not along it); S may be 0."""
+    axes = [np.asarray(c["axis"], float) for c in (symmetries or {}).get("symmetries_continuous", [])]
+    if not axes or diameter <= 0:
+        return np.zeros((0, 4, 4))
+    a = axes[0] / np.linalg.norm(axes[0])
+    out = []
+    for f in fractions:
+        for sign in (-1.0, 1.0):
+            T = np.eye(4)
+            T[:3, 3] = sign * f * diameter * a
+            out.append(T)
+    return np.array(out).reshape(-1, 4, 4)
+
+
 def rotation_axis(symmetries: dict | None) -> tuple[np.ndarray, np.ndarray, float] | None:
     """The axis of the smallest turn among a models_info entry's discrete symmetries: its direction, a
     point on it and the turn (rad); None without a proper turn."""

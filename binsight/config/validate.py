@@ -260,6 +260,12 @@ class DepthRefineConfig(Section):
         description="A part nearly of revolution about its Cn axis is also refined from each pose turned by k / this "
         "of the axis's step (k = 1 .. this - 1), the best supported kept; 0 or 1 = off.",
     )
+    axis_shift_fractions: list[float] = Field(
+        default_factory=lambda: [0.04, 0.08, 0.12, 0.16],
+        max_length=20,
+        description="A part with a continuous symmetry is also refined from each pose moved by +- each of these x "
+        "diameter along its axis, the best supported kept; empty = off.",
+    )
     axis_turn_max_fraction: float = Field(
         0.01,
         ge=0,
@@ -296,6 +302,8 @@ class DepthRefineConfig(Section):
             raise ValueError("search_steps x search_step_deg must not exceed 180")
         if not all(0 < d <= 50 for d in self.search_shift_mm):
             raise ValueError("search_shift_mm: every shift must be in (0, 50] mm")
+        if not all(0 < f <= 1 for f in self.axis_shift_fractions):
+            raise ValueError("axis_shift_fractions: every fraction must be in (0, 1]")
         return self
 
 

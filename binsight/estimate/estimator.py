@@ -18,7 +18,7 @@ from typing import Any, Literal
 import numpy as np
 
 import rust_core
-from binsight.cad.twins import axis_turns, near_symmetry_twins
+from binsight.cad.twins import axis_shifts, axis_turns, near_symmetry_twins
 from binsight.config.validate import ValidateConfig
 from binsight.estimate.calibration import calibrated
 from binsight.estimate.part import ObjectModel, load_run_object
@@ -134,6 +134,10 @@ class Estimator:
         turns = axis_turns(obj.mesh, obj.symmetries, obj.diameter, dr.axis_turn_max_fraction, dr.axis_turns)
         if len(turns):
             log(f"nearly of revolution: each pose also refined from {len(turns)} turns about its axis")
+        shifts = axis_shifts(obj.symmetries, obj.diameter, dr.axis_shift_fractions)
+        if len(shifts):
+            log(f"continuous symmetry: each pose also refined from {len(shifts)} moves along its axis")
+        turns = np.concatenate([turns, shifts]) if len(shifts) else turns
         self.turns = turns if len(turns) else None
         self.surface = Surface.of(obj.mesh, vc.recrop.surface_points)
         run = getattr(predictor, "run", None)

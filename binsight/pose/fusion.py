@@ -167,8 +167,8 @@ def depth_refined(estimates: list[Estimate], cameras: list[dict], depths: list[n
                   cfg: DepthRefineConfig, diameter: float = 0.0, turns: np.ndarray | None = None) -> list[Estimate]:
     """Each pose refined against the sensor depth of `cameras` and the edges of their grey images
     (rust_core.refine_depth; None: depth only), and from itself composed with each of `turns` (model
-    frame, binsight/cad/twins.py axis_turns), the best supported kept; a pose the refinement cannot use
-    (too few agreeing pixels) stays. Confidences are the method's own. Estimates the refinement brings
+    frame, binsight/cad/twins.py axis_turns and axis_shifts), the best supported kept; a pose the
+    refinement cannot use (too few agreeing pixels) stays. Confidences are the method's own. Estimates the refinement brings
     within `depth_refine.duplicate_radius_fraction` x `diameter` of one another are then merged
     (merge_duplicates; diameter 0 = never). Poses far less confident than the best are refined without
     the turn search (search_worthy): measured, nearly all are wrong estimates, and their search took
