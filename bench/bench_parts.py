@@ -8,10 +8,11 @@ precision at 50% and 80% recall. Two parts also run with diffuse instead of meta
                                           [--out out/bench_parts] [--tuning] [--keep] [--set k=v ...]
 
 Test hygiene: the report's test scenes are drawn at TEST_SEED, fixed before any run and used for this
-table only; `--tuning` draws them at TUNING_SEED into OUT_tuning instead, for every choice made on the
-way. Resumable per part: re-running continues where each recipe stopped, and a part whose network is
-kept under bench/networks/PART_fit is only tested (its test scenes drawn again by seed). ~2 h per part
-on 2 cores to train, 30-60 min to test.
+table only (at REPORT_SEEDS for a part whose TEST_SEED scenes informed a choice, into OUT/PART_seedN);
+`--tuning` draws them at TUNING_SEED into OUT_tuning instead, for every choice made on the way.
+Resumable per part: re-running continues where each recipe stopped, and a part whose network is kept
+under bench/networks/PART_fit is only tested (its test scenes drawn again by seed). ~2 h per part on
+2 cores to train, 30-60 min to test.
 """
 
 from __future__ import annotations
@@ -39,6 +40,9 @@ PARTS = {  # the paper's seven kinds: no symmetry, C12, D6, C2 and three parts m
 }
 UNITS = {"tube": "inch"}  # the file's units, which it leaves ambiguous (11.84 long: a 300 mm pipe, not 12 mm)
 TEST_SEED = 7043  # the report's test scenes; chosen before any run of this table
+# Parts whose report scenes at TEST_SEED later informed a choice, and so became tuning sets: their report
+# scenes are drawn at a seed chosen before their next run (docs/benchmarks.md).
+REPORT_SEEDS = {"tube": 15043, "nozzle": 15043}
 TUNING_SEED = 1043  # the test scenes of every run that informs a choice
 DIFFUSE = ["generate.material.metallic=[0.0, 0.0]", "generate.material.roughness=[0.6, 0.95]"]
 
@@ -61,7 +65,7 @@ def _restore(part: str, out: Path) -> None:
         shutil.copyfile(kept, out / "run" / "checkpoint.pt")
 
 
-def _keep(part: str, out: Path, summary: dict) -> None:
+def _keep(part: str, out: Path, summary: dict, seed: int) -> None:
     from binsight.train.keep import keep_run
 
     dest = REPO / "bench" / "networks" / f"{part}_fit"
@@ -74,7 +78,7 @@ def _keep(part: str, out: Path, summary: dict) -> None:
            "units": UNITS.get(part, "auto")}
     record = {"part": part, "cad": cad, "recipe": "bench/bench_parts.py", "config": "configs/fit.yaml", "kept": kept,
               "global_step": kept["global_step"],
-              "test_seed": TEST_SEED, "figures": {m: summary["methods"][m] for m in summary["methods"]},
+              "test_seed": seed, "figures": {m: summary["methods"][m] for m in summary["methods"]},
               "recipe_seconds": summary.get("recipe_seconds")}
     for m in record["figures"].values():
         m.pop("pr", None)
@@ -92,28 +96,30 @@ def main() -> int:
     ap.add_argument("--keep", action="store_true", help="keep each part's network under bench/networks/PART_fit")
     ap.add_argument("--set", dest="sets", action="append", default=[])
     args = ap.parse_args()
-    seed = TUNING_SEED if args.tuning else TEST_SEED
     root = Path(args.out + ("_tuning" if args.tuning else ""))
     runs = [(p, p, []) for p in args.parts] + [(f"{p} diffuse", f"{p}_diffuse", DIFFUSE) for p in args.diffuse]
     rows = []
     for label, folder, extra in runs:
         name = label.split()[0]
+        seed = TUNING_SEED if args.tuning else REPORT_SEEDS.get(name, TEST_SEED)
+        folder += "" if seed in (TEST_SEED, TUNING_SEED) else f"_seed{seed}"
         units = [f"cad.units={UNITS[name]}"] if name in UNITS else []
         cfg = load_config(args.config, [*units, *args.sets, *extra, f"generate.part={PARTS[name]}",
                                         f"recipe.test_seed={seed}"])
         _restore(label, root / folder)
         summary = run_recipe(cfg, root / folder)
-        rows.append((label, summary))
+        rows.append((label, seed, summary))
         if args.keep and not args.tuning and not extra:
-            _keep(label, root / folder, summary)
-    ms = [m for m in METHODS if m in rows[0][1]["methods"]]
-    print(f"\ntest scenes at seed {seed} ({'tuning' if args.tuning else 'report'}); per method: correct-detection "
+            _keep(label, root / folder, summary, seed)
+    ms = [m for m in METHODS if m in rows[0][2]["methods"]]
+    print(f"\n{'tuning' if args.tuning else 'report'} test scenes; per method: correct-detection "
           "rate at 0.1 d (ADD; over the symmetries; ADD-S for continuous ones), (mean mm, deg) of the correct, "
           "AP, precision at 50%/80% recall")
-    print(f"{'part':<16}{'objects':>8}" + "".join(f"{LABELS[m]:>36}" for m in ms))
-    for label, s in rows:
-        print(f"{label:<16}{s['evaluated_objects']:>8}" + "".join(f"{_cell(s['methods'][m]):>36}" for m in ms))
-    for label, s in rows:
+    print(f"{'part':<16}{'seed':>6}{'objects':>8}" + "".join(f"{LABELS[m]:>36}" for m in ms))
+    for label, seed, s in rows:
+        print(f"{label:<16}{seed:>6}{s['evaluated_objects']:>8}"
+              + "".join(f"{_cell(s['methods'][m]):>36}" for m in ms))
+    for label, _, s in rows:
         secs = s.get("recipe_seconds", {})
         print(f"{label}: " + ", ".join(f"{k} {v / 60:.1f} min" for k, v in secs.items())
               + f"; total {sum(secs.values()) / 60:.1f} min")
