@@ -137,6 +137,7 @@ class Estimator:
         shifts = axis_shifts(obj.symmetries, obj.diameter, dr.axis_shift_fractions)
         if len(shifts):
             log(f"continuous symmetry: each pose also refined from {len(shifts)} moves along its axis")
+        # Both are model-frame moves the refinement starts from (rust_core's `turns`), so they travel as one.
         turns = np.concatenate([turns, shifts]) if len(shifts) else turns
         self.turns = turns if len(turns) else None
         self.surface = Surface.of(obj.mesh, vc.recrop.surface_points)

@@ -170,9 +170,9 @@ def depth_refined(estimates: list[Estimate], cameras: list[dict], depths: list[n
     frame, binsight/cad/twins.py axis_turns and axis_shifts), the best supported kept; a pose the
     refinement cannot use (too few agreeing pixels) stays. Confidences are the method's own. Estimates
     the refinement brings within `depth_refine.duplicate_radius_fraction` x `diameter` of one another
-    are then merged (merge_duplicates; diameter 0 = never). Poses far less confident than the best are refined without
-    the turn search (search_worthy): measured, nearly all are wrong estimates, and their search took
-    most of the refinement's time (docs/method.md 7.8)."""
+    are then merged (merge_duplicates; diameter 0 = never). Poses far less confident than the best are
+    refined without the turn search (search_worthy): measured, nearly all are wrong estimates, and their
+    search took most of the refinement's time (docs/method.md 7.8)."""
     if not cfg.enabled or not estimates:
         return estimates
     views = refine_views(cameras, depths, grays)
